@@ -1,0 +1,188 @@
+//! The plant-aware layer: voxel columns flattened into costs.
+//!
+//! Each cell looks at the occupied voxels of the columns it overlaps,
+//! between `min_observed_z` and `robot_height`:
+//! - nothing observed → [`NO_INFORMATION`];
+//! - voxels only below `ground_clearance`, or ground-class voxels → [`FREE_SPACE`];
+//! - in the band `[ground_clearance, robot_height]`, a plant whose fused
+//!   traversability is at least `traversable_threshold` → `passable_cost`;
+//! - any other occupied voxel in the band (an artificial object, a plant
+//!   with low traversability) → [`LETHAL_OBSTACLE`].
+//!
+//! The worst voxel decides. Only cells over changed columns are recomputed.
+
+use serde::{Deserialize, Serialize};
+
+use super::{CellBounds, Costmap2D, CostmapGeometry, FREE_SPACE, LETHAL_OBSTACLE, Layer, LayerContext, NO_INFORMATION};
+use crate::frame::SemanticClass;
+use crate::voxel_map::{VoxelKey, VoxelMap};
+
+/// Plant layer settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantLayerConfig {
+    /// Voxels whose centre is below this height are floor evidence, never obstacles, metres.
+    pub ground_clearance: f64,
+    /// Voxels whose centre is above this height cannot touch the robot, metres.
+    pub robot_height: f64,
+    /// Voxels whose centre is below this height are ignored (holes, noise), metres.
+    pub min_observed_z: f64,
+    /// Cost of a cell the robot may push through (traversable plant), 1..=252.
+    pub passable_cost: u8,
+    /// Fused traversability at or above which a plant voxel is passable.
+    pub traversable_threshold: f64,
+}
+
+impl Default for PlantLayerConfig {
+    fn default() -> Self {
+        Self {
+            ground_clearance: 0.05,
+            robot_height: 1.0,
+            min_observed_z: -0.25,
+            passable_cost: 50,
+            traversable_threshold: 0.5,
+        }
+    }
+}
+
+impl PlantLayerConfig {
+    /// Checks the band and the cost.
+    pub fn validate(&self) -> Result<(), String> {
+        let (lo, gc, hi) = (self.min_observed_z, self.ground_clearance, self.robot_height);
+        if !(lo.is_finite() && gc.is_finite() && hi.is_finite() && lo <= gc && gc < hi) {
+            return Err(format!(
+                "need min_observed_z ({lo}) <= ground_clearance ({gc}) < robot_height ({hi}), all finite"
+            ));
+        }
+        if !(1..=252).contains(&self.passable_cost) {
+            return Err(format!("passable_cost = {} must be in 1..=252", self.passable_cost));
+        }
+        if !(0.0..=1.0).contains(&self.traversable_threshold) {
+            return Err(format!("traversable_threshold = {} must be in [0, 1]", self.traversable_threshold));
+        }
+        Ok(())
+    }
+}
+
+/// The plant-aware voxel layer.
+pub struct PlantLayer {
+    config: PlantLayerConfig,
+    costs: Option<Costmap2D>,
+}
+
+impl PlantLayer {
+    /// A layer with these settings, taken as they are; use
+    /// [`PlantLayer::try_new`] for settings from users or files.
+    pub fn new(config: PlantLayerConfig) -> Self {
+        Self { config, costs: None }
+    }
+
+    /// A layer from checked settings.
+    pub fn try_new(config: PlantLayerConfig) -> Result<Self, super::CostmapError> {
+        config.validate().map_err(super::CostmapError::BadConfig)?;
+        Ok(Self::new(config))
+    }
+
+    /// The layer's own grid (before combination), once it has been updated.
+    pub fn costs(&self) -> Option<&Costmap2D> {
+        self.costs.as_ref()
+    }
+
+    /// Cost of one cell from the voxel columns under it.
+    pub fn cell_cost(&self, map: &VoxelMap, g: &CostmapGeometry, i: u32, j: u32) -> u8 {
+        let s = map.voxel_size();
+        let x0 = g.origin_x + f64::from(i) * g.resolution;
+        let y0 = g.origin_y + f64::from(j) * g.resolution;
+        let eps = 1e-9 * s;
+        let kx = ((x0 / s).floor() as i32, ((x0 + g.resolution - eps) / s).floor() as i32);
+        let ky = ((y0 / s).floor() as i32, ((y0 + g.resolution - eps) / s).floor() as i32);
+        let kz = ((self.config.min_observed_z / s).floor() as i32, (self.config.robot_height / s).floor() as i32);
+        let occupied = map.config().sensor.occupied_threshold;
+        let mut cost = NO_INFORMATION;
+        for x in kx.0..=kx.1 {
+            for y in ky.0..=ky.1 {
+                for z in kz.0..=kz.1 {
+                    let Some(v) = map.get(VoxelKey::new(x, y, z)) else { continue };
+                    if v.occupancy() <= occupied {
+                        continue;
+                    }
+                    let zc = (f64::from(z) + 0.5) * s;
+                    if zc < self.config.min_observed_z || zc > self.config.robot_height {
+                        continue;
+                    }
+                    let c = if zc < self.config.ground_clearance {
+                        FREE_SPACE
+                    } else {
+                        match v.class() {
+                            SemanticClass::Ground => FREE_SPACE,
+                            SemanticClass::Plant if v.traversability() >= self.config.traversable_threshold => {
+                                self.config.passable_cost
+                            }
+                            _ => LETHAL_OBSTACLE,
+                        }
+                    };
+                    if c == LETHAL_OBSTACLE {
+                        return c;
+                    }
+                    cost = if cost == NO_INFORMATION { c } else { cost.max(c) };
+                }
+            }
+        }
+        cost
+    }
+
+    /// The cells (inclusive index range, unclipped) a voxel column overlaps.
+    fn column_cells(g: &CostmapGeometry, s: f64, (cx, cy): (i32, i32)) -> CellBounds {
+        let eps = 1e-9 * s;
+        let (x0, y0) = (f64::from(cx) * s, f64::from(cy) * s);
+        let (i0, j0) = g.world_to_cell_unbounded(x0, y0);
+        let (i1, j1) = g.world_to_cell_unbounded(x0 + s - eps, y0 + s - eps);
+        CellBounds { min_i: i0, min_j: j0, max_i: i1, max_j: j1 }
+    }
+}
+
+impl Layer for PlantLayer {
+    fn name(&self) -> &str {
+        "plant"
+    }
+
+    fn update_bounds(&mut self, ctx: &LayerContext<'_>, bounds: &mut CellBounds) {
+        let g = ctx.geometry;
+        let Some(map) = ctx.voxel_map else { return };
+        let first = self.costs.as_ref().is_none_or(|c| c.geometry() != g);
+        if first {
+            self.costs = Some(Costmap2D::new(*g, NO_INFORMATION));
+        }
+        let mut costs = self.costs.take().expect("set above");
+        let mut touched = CellBounds::EMPTY;
+        let mut recompute = |b: CellBounds, costs: &mut Costmap2D| {
+            let b = b.clipped(g);
+            for (i, j) in b.cells() {
+                costs.set_cost(i, j, self.cell_cost(map, g, i, j));
+            }
+            touched.union(&b);
+        };
+        if first {
+            // A new grid: every column the map holds.
+            let mut cols: Vec<_> = map.iter().map(|(k, _)| k.column()).collect();
+            cols.sort_unstable();
+            cols.dedup();
+            for c in cols {
+                recompute(Self::column_cells(g, map.voxel_size(), c), &mut costs);
+            }
+        } else {
+            for &c in ctx.changed_columns {
+                recompute(Self::column_cells(g, map.voxel_size(), c), &mut costs);
+            }
+        }
+        self.costs = Some(costs);
+        bounds.union(&touched);
+    }
+
+    fn update_costs(&mut self, _ctx: &LayerContext<'_>, master: &mut Costmap2D, bounds: &CellBounds) {
+        let Some(costs) = &self.costs else { return };
+        for (i, j) in bounds.cells() {
+            master.write_max(i, j, costs.cost(i, j));
+        }
+    }
+}

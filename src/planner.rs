@@ -1,0 +1,343 @@
+//! Path availability on the costmap: A* (the `pathfinding` crate) over
+//! 8-connected cells.
+//!
+//! The robot is a point on an inflated costmap (nav2's "footprint by
+//! inflation"): a cell with cost ≥ [`INSCRIBED_INFLATED_OBSTACLE`] would put
+//! the footprint on an obstacle, so it is impassable; unknown cells are
+//! passable at `unknown_cost` when `allow_unknown`. A step of length `ℓ`
+//! (metres) into a cell of cost `c` costs `ℓ · (1 + cost_weight · c / 252)`,
+//! so passable plants (cost 50 by default) are driven through only when open
+//! ground is much longer.
+//!
+//! One search answers both questions. Impassable cells are allowed at a
+//! penalty larger than any passable path, so the cheapest path enters as few
+//! of them as possible: when it enters none it is the optimal path; when it
+//! must, the lethal cells behind the impassable cells it enters are what
+//! blocks the way, and they are reported.
+
+use pathfinding::directed::astar::astar;
+
+use crate::costmap::{Costmap2D, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION};
+
+/// What is wrong with a planning request.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PlanError {
+    /// A coordinate is NaN or infinite.
+    #[error("{which} ({x}, {y}) is not finite")]
+    NonFinite {
+        /// "start" or "goal".
+        which: &'static str,
+        /// x, metres.
+        x: f64,
+        /// y, metres.
+        y: f64,
+    },
+    /// The start or goal lies outside the costmap.
+    #[error("{which} ({x}, {y}) is outside the costmap")]
+    OutsideMap {
+        /// "start" or "goal".
+        which: &'static str,
+        /// x, metres.
+        x: f64,
+        /// y, metres.
+        y: f64,
+    },
+    /// A planner setting is out of range.
+    #[error("invalid planner configuration: {0}")]
+    BadConfig(String),
+}
+
+/// Planner settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// Whether unknown cells may be planned through.
+    pub allow_unknown: bool,
+    /// Cost used for unknown cells when they are allowed (0..=252).
+    pub unknown_cost: u8,
+    /// Weight of cell cost against distance.
+    pub cost_weight: f64,
+    /// The robot's inscribed radius, metres: used to name the lethal cells
+    /// behind an inscribed cell.
+    pub inscribed_radius: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self { allow_unknown: true, unknown_cost: 100, cost_weight: 3.0, inscribed_radius: 0.25 }
+    }
+}
+
+/// A path to the goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path {
+    /// Cells from start to goal.
+    pub cells: Vec<(u32, u32)>,
+    /// Cell centres, metres.
+    pub waypoints: Vec<(f64, f64)>,
+    /// Σ ℓ · (1 + cost_weight · c / 252), metres.
+    pub cost: f64,
+    /// Geometric length, metres.
+    pub length: f64,
+}
+
+/// Why there is no path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Blockage {
+    /// Lethal cells (and unknown ones, when unknown is not allowed) that
+    /// block the cheapest way, sorted.
+    pub blocking_cells: Vec<(u32, u32)>,
+    /// Impassable cells the cheapest way would have to enter.
+    pub impassable_on_path: Vec<(u32, u32)>,
+    /// That cheapest way, start to goal.
+    pub relaxed_path: Vec<(u32, u32)>,
+}
+
+/// The planner's answer.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlanOutcome {
+    /// The goal can be reached.
+    Path(Path),
+    /// It cannot; here is what is in the way.
+    Blocked(Blockage),
+}
+
+impl PlanOutcome {
+    /// Whether a path was found.
+    pub fn is_path(&self) -> bool {
+        matches!(self, PlanOutcome::Path(_))
+    }
+}
+
+/// Integer cost units per cell step: the heuristic stays admissible and the
+/// search exact.
+const STRAIGHT: u128 = 1000;
+const DIAGONAL: u128 = 1414;
+/// Larger than any passable path on a grid within `MAX_CELLS`; `u128`
+/// sums cannot overflow however many impassable cells a path enters.
+const IMPASSABLE_PENALTY: u128 = 1 << 64;
+
+/// A* path checker over a costmap.
+#[derive(Debug, Clone, Default)]
+pub struct Planner {
+    config: PlannerConfig,
+}
+
+impl Planner {
+    /// A planner with these settings.
+    pub fn new(config: PlannerConfig) -> Self {
+        Self { config }
+    }
+
+    /// A planner from checked settings.
+    pub fn try_new(config: PlannerConfig) -> Result<Self, PlanError> {
+        if config.unknown_cost > 252 {
+            return Err(PlanError::BadConfig(format!("unknown_cost = {} must be <= 252", config.unknown_cost)));
+        }
+        if !(config.cost_weight.is_finite() && (0.0..=1000.0).contains(&config.cost_weight)) {
+            return Err(PlanError::BadConfig(format!("cost_weight = {} must be in [0, 1000]", config.cost_weight)));
+        }
+        if !(config.inscribed_radius.is_finite() && config.inscribed_radius >= 0.0) {
+            return Err(PlanError::BadConfig(format!(
+                "inscribed_radius = {} must be finite and >= 0",
+                config.inscribed_radius
+            )));
+        }
+        Ok(Self::new(config))
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &PlannerConfig {
+        &self.config
+    }
+
+    /// Whether a cell of this cost may be entered, and at what cost.
+    fn passable_cost(&self, c: u8) -> Option<u8> {
+        match c {
+            NO_INFORMATION if self.config.allow_unknown => Some(self.config.unknown_cost),
+            c if c >= INSCRIBED_INFLATED_OBSTACLE => None,
+            c => Some(c),
+        }
+    }
+
+    /// Plans from `start` to `goal` (map frame, metres).
+    pub fn plan(&self, costmap: &Costmap2D, start: (f64, f64), goal: (f64, f64)) -> Result<PlanOutcome, PlanError> {
+        let g = *costmap.geometry();
+        let cell = |which, (x, y): (f64, f64)| {
+            if !(x.is_finite() && y.is_finite()) {
+                return Err(PlanError::NonFinite { which, x, y });
+            }
+            g.world_to_cell(x, y).ok_or(PlanError::OutsideMap { which, x, y })
+        };
+        let s = cell("start", start)?;
+        let t = cell("goal", goal)?;
+        let (w, h) = (g.width as i64, g.height as i64);
+        let pack = |(i, j): (u32, u32)| j as u64 * g.width as u64 + i as u64;
+        let unpack = |n: u64| ((n % g.width as u64) as u32, (n / g.width as u64) as u32);
+        let weight = self.config.cost_weight / 252.0;
+        let step = |base: u128, c: u8| (base as f64 * (1.0 + weight * f64::from(c))).round() as u128;
+        let blocked = |i: u32, j: u32| self.passable_cost(costmap.cost(i, j)).is_none();
+        let (ti, tj) = (i64::from(t.0), i64::from(t.1));
+
+        let successors = |&n: &u64| {
+            let (i, j) = unpack(n);
+            let mut out = Vec::with_capacity(8);
+            for (di, dj) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
+                let (ni, nj) = (i64::from(i) + di, i64::from(j) + dj);
+                if ni < 0 || nj < 0 || ni >= w || nj >= h {
+                    continue;
+                }
+                let (ni, nj) = (ni as u32, nj as u32);
+                let diagonal = di != 0 && dj != 0;
+                // No cutting corners past impassable cells.
+                if diagonal && (blocked((i64::from(i) + di) as u32, j) || blocked(i, (i64::from(j) + dj) as u32)) {
+                    continue;
+                }
+                let base = if diagonal { DIAGONAL } else { STRAIGHT };
+                let c = match self.passable_cost(costmap.cost(ni, nj)) {
+                    Some(c) => step(base, c),
+                    None => IMPASSABLE_PENALTY + step(base, 252),
+                };
+                out.push((pack((ni, nj)), c));
+            }
+            out
+        };
+        let heuristic = |&n: &u64| {
+            let (i, j) = unpack(n);
+            let (dx, dy) =
+                (u128::from((i64::from(i) - ti).unsigned_abs()), u128::from((i64::from(j) - tj).unsigned_abs()));
+            let (lo, hi) = (dx.min(dy), dx.max(dy));
+            STRAIGHT * (hi - lo) + DIAGONAL * lo
+        };
+        // The start cell's own cost is paid too: standing in an obstacle is blocked.
+        let start_penalty = if blocked(s.0, s.1) { IMPASSABLE_PENALTY } else { 0 };
+        let (nodes, total) = astar(&pack(s), successors, heuristic, |&n| n == pack(t))
+            .expect("every cell is reachable in the relaxed search");
+        let cells: Vec<(u32, u32)> = nodes.into_iter().map(unpack).collect();
+
+        if total + start_penalty < IMPASSABLE_PENALTY {
+            let waypoints: Vec<_> = cells.iter().map(|&(i, j)| g.cell_centre(i, j)).collect();
+            let length = waypoints.windows(2).map(|p| (p[1].0 - p[0].0).hypot(p[1].1 - p[0].1)).sum();
+            let cost = total as f64 / STRAIGHT as f64 * g.resolution;
+            return Ok(PlanOutcome::Path(Path { cells, waypoints, cost, length }));
+        }
+        let impassable_on_path: Vec<_> = cells.iter().copied().filter(|&(i, j)| blocked(i, j)).collect();
+        let blocking_cells = self.blockers(costmap, &impassable_on_path);
+        Ok(PlanOutcome::Blocked(Blockage { blocking_cells, impassable_on_path, relaxed_path: cells }))
+    }
+
+    /// The lethal (or disallowed unknown) cells that make these cells impassable.
+    fn blockers(&self, costmap: &Costmap2D, impassable: &[(u32, u32)]) -> Vec<(u32, u32)> {
+        let g = costmap.geometry();
+        // Half a cell of slack: inflation measures between cell centres.
+        let r = self.config.inscribed_radius + 0.5 * g.resolution;
+        let rc = (r / g.resolution).ceil() as i64;
+        let mut out = Vec::new();
+        for &(i, j) in impassable {
+            let c = costmap.cost(i, j);
+            if c == LETHAL_OBSTACLE || c == NO_INFORMATION {
+                out.push((i, j));
+                continue;
+            }
+            for dj in -rc..=rc {
+                for di in -rc..=rc {
+                    let (ni, nj) = (i64::from(i) + di, i64::from(j) + dj);
+                    if ni < 0 || nj < 0 || ni >= i64::from(g.width) || nj >= i64::from(g.height) {
+                        continue;
+                    }
+                    let d = (di as f64).hypot(dj as f64) * g.resolution;
+                    if d <= r && costmap.cost(ni as u32, nj as u32) == LETHAL_OBSTACLE {
+                        out.push((ni as u32, nj as u32));
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::costmap::{CostmapGeometry, FREE_SPACE};
+
+    fn grid(w: u32, h: u32) -> Costmap2D {
+        Costmap2D::new(CostmapGeometry::new(0.0, 0.0, 0.1, w, h).unwrap(), FREE_SPACE)
+    }
+
+    #[test]
+    fn open_grid_has_a_straight_path() {
+        let m = grid(50, 20);
+        let PlanOutcome::Path(p) = Planner::default().plan(&m, (0.05, 1.05), (4.95, 1.05)).unwrap() else {
+            panic!("expected a path")
+        };
+        assert_eq!(p.cells.len(), 50);
+        assert!((p.length - 4.9).abs() < 1e-9);
+        assert!((p.cost - 4.9).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_wall_blocks_and_is_named() {
+        let mut m = grid(30, 10);
+        for j in 0..10 {
+            m.set_cost(15, j, LETHAL_OBSTACLE);
+        }
+        let PlanOutcome::Blocked(b) = Planner::default().plan(&m, (0.5, 0.5), (2.5, 0.5)).unwrap() else {
+            panic!("expected a blockage")
+        };
+        assert_eq!(b.impassable_on_path.len(), 1);
+        assert_eq!(b.blocking_cells.len(), 1);
+        assert_eq!(b.blocking_cells[0].0, 15);
+    }
+
+    #[test]
+    fn inscribed_cells_name_the_lethal_cell_behind_them() {
+        let mut m = grid(30, 10);
+        for j in 0..10 {
+            m.set_cost(14, j, INSCRIBED_INFLATED_OBSTACLE);
+            m.set_cost(16, j, INSCRIBED_INFLATED_OBSTACLE);
+            m.set_cost(15, j, if j == 4 { INSCRIBED_INFLATED_OBSTACLE } else { LETHAL_OBSTACLE });
+        }
+        let PlanOutcome::Blocked(b) = Planner::default().plan(&m, (0.5, 0.45), (2.5, 0.45)).unwrap() else {
+            panic!("expected a blockage")
+        };
+        assert!(b.blocking_cells.iter().all(|&(i, j)| m.cost(i, j) == LETHAL_OBSTACLE));
+        assert!(b.blocking_cells.contains(&(15, 3)) && b.blocking_cells.contains(&(15, 5)));
+    }
+
+    #[test]
+    fn passable_cost_is_avoided_when_a_detour_is_cheap() {
+        // A 5-cell-deep hedge costs 5 · 0.6 extra cells; going round it 6 · 0.414.
+        let mut m = grid(30, 10);
+        for j in 2..=6 {
+            for i in 13..=17 {
+                m.set_cost(i, j, 50);
+            }
+        }
+        let PlanOutcome::Path(p) = Planner::default().plan(&m, (0.5, 0.45), (2.5, 0.45)).unwrap() else {
+            panic!("expected a path")
+        };
+        assert!(p.cells.iter().all(|&(i, j)| m.cost(i, j) == FREE_SPACE), "drove through the plant");
+    }
+
+    #[test]
+    fn unknown_can_be_forbidden() {
+        let mut m = grid(10, 1);
+        m.set_cost(5, 0, NO_INFORMATION);
+        assert!(Planner::default().plan(&m, (0.05, 0.05), (0.95, 0.05)).unwrap().is_path());
+        let strict = Planner::new(PlannerConfig { allow_unknown: false, ..Default::default() });
+        let PlanOutcome::Blocked(b) = strict.plan(&m, (0.05, 0.05), (0.95, 0.05)).unwrap() else { panic!() };
+        assert_eq!(b.blocking_cells, vec![(5, 0)]);
+    }
+
+    #[test]
+    fn bad_requests_are_named() {
+        let m = grid(10, 10);
+        let p = Planner::default();
+        assert!(matches!(p.plan(&m, (f64::NAN, 0.0), (0.5, 0.5)), Err(PlanError::NonFinite { which: "start", .. })));
+        assert!(matches!(p.plan(&m, (0.5, 0.5), (5.0, 0.5)), Err(PlanError::OutsideMap { which: "goal", .. })));
+        assert!(Planner::try_new(PlannerConfig { cost_weight: -1.0, ..Default::default() }).is_err());
+    }
+}

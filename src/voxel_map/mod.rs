@@ -1,0 +1,316 @@
+//! Sparse hashed voxel map with semantic Bayesian fusion and free-space
+//! clearing.
+//!
+//! Every voxel (default 0.05 m) fuses a categorical class distribution, a
+//! traversability probability and occupancy evidence. Voxels live in a hash
+//! map keyed by their packed integer key; only voxels that have been hit
+//! exist, and voxels cleared below the free threshold are dropped, so memory
+//! follows the observed surfaces, not the volume.
+
+mod integrate;
+mod key;
+mod raycast;
+mod voxel;
+
+pub use integrate::IntegrationStats;
+pub use key::{KEY_LIMIT, VoxelKey};
+pub use raycast::for_each_voxel_on_segment;
+pub use voxel::{SensorModel, Voxel, logit, sigmoid};
+
+use nalgebra::{Point3, Vector3};
+use parry3d_f64::bounding_volume::Aabb;
+use parry3d_f64::query::PointQuery;
+use rustc_hash::{FxHashMap, FxHashSet};
+use serde::{Deserialize, Serialize};
+
+use crate::frame::FrameError;
+
+/// Largest clearing buffer one frame may need, in bits (128 MiB).
+pub const MAX_CLEARING_BITS: u64 = 1 << 30;
+
+/// What is wrong with a map configuration, a query or a frame.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum VoxelMapError {
+    /// The frame itself is malformed.
+    #[error(transparent)]
+    Frame(#[from] FrameError),
+    /// The voxel size is zero, negative or not finite.
+    #[error("voxel_size = {0} must be positive and finite")]
+    BadResolution(f64),
+    /// A range setting is inconsistent.
+    #[error("invalid range limits: {0}")]
+    BadRange(String),
+    /// A sensor-model parameter is out of range.
+    #[error("invalid sensor model: {0}")]
+    BadSensorModel(String),
+    /// The clearing buffer for one frame would not fit in memory.
+    #[error(
+        "max_ray_length / voxel_size = {cells} cells per axis needs a {bits}-bit clearing buffer, over the {MAX_CLEARING_BITS}-bit limit"
+    )]
+    TooLarge {
+        /// Voxels per axis of the buffer.
+        cells: u64,
+        /// Bits the buffer would need.
+        bits: u64,
+    },
+    /// A point lies outside the key range `±KEY_LIMIT · voxel_size`.
+    #[error("point ({x}, {y}, {z}) is outside the map's key range of ±{limit} m")]
+    OutOfKeyRange {
+        /// x, metres.
+        x: f64,
+        /// y, metres.
+        y: f64,
+        /// z, metres.
+        z: f64,
+        /// Half-extent of the key range, metres.
+        limit: f64,
+    },
+    /// A query radius or box is negative or not finite.
+    #[error("invalid query: {0}")]
+    BadQuery(String),
+}
+
+/// Voxel map settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VoxelMapConfig {
+    /// Edge length of a voxel, metres.
+    pub voxel_size: f64,
+    /// Returns closer than this to the camera are ignored (the robot's own body), metres.
+    pub min_range: f64,
+    /// Returns farther than this insert no hit (depth noise grows with z²); their ray still clears, metres.
+    pub max_range: f64,
+    /// Free-space clearing stops this far from the camera, metres.
+    pub max_ray_length: f64,
+    /// Occupancy, class and traversability update parameters.
+    pub sensor: SensorModel,
+}
+
+impl Default for VoxelMapConfig {
+    fn default() -> Self {
+        Self { voxel_size: 0.05, min_range: 0.1, max_range: 5.0, max_ray_length: 5.0, sensor: SensorModel::default() }
+    }
+}
+
+impl VoxelMapConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), VoxelMapError> {
+        if !(self.voxel_size.is_finite() && self.voxel_size > 0.0) {
+            return Err(VoxelMapError::BadResolution(self.voxel_size));
+        }
+        let (lo, hi, ray) = (self.min_range, self.max_range, self.max_ray_length);
+        if !(lo.is_finite() && hi.is_finite() && ray.is_finite() && lo >= 0.0 && lo < hi && ray > 0.0) {
+            return Err(VoxelMapError::BadRange(format!(
+                "need 0 <= min_range ({lo}) < max_range ({hi}) and max_ray_length ({ray}) > 0, all finite"
+            )));
+        }
+        self.sensor.validate().map_err(VoxelMapError::BadSensorModel)?;
+        let cells = (2.0 * ray / self.voxel_size).ceil() as u64 + 3;
+        let bits = cells.saturating_mul(cells).saturating_mul(cells);
+        if bits > MAX_CLEARING_BITS {
+            return Err(VoxelMapError::TooLarge { cells, bits });
+        }
+        Ok(())
+    }
+}
+
+/// The sparse semantic voxel map.
+#[derive(Debug, Clone)]
+pub struct VoxelMap {
+    config: VoxelMapConfig,
+    voxels: FxHashMap<u64, Voxel>,
+    dirty_columns: FxHashSet<(i32, i32)>,
+    scratch: integrate::Scratch,
+}
+
+impl VoxelMap {
+    /// An empty map; fails on an invalid configuration.
+    pub fn new(config: VoxelMapConfig) -> Result<Self, VoxelMapError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            voxels: FxHashMap::default(),
+            dirty_columns: FxHashSet::default(),
+            scratch: integrate::Scratch::default(),
+        })
+    }
+
+    /// The configuration the map was built with.
+    pub fn config(&self) -> &VoxelMapConfig {
+        &self.config
+    }
+
+    /// Voxel edge length, metres.
+    pub fn voxel_size(&self) -> f64 {
+        self.config.voxel_size
+    }
+
+    /// Number of voxels held.
+    pub fn len(&self) -> usize {
+        self.voxels.len()
+    }
+
+    /// Whether the map holds no voxel.
+    pub fn is_empty(&self) -> bool {
+        self.voxels.is_empty()
+    }
+
+    /// Key of the voxel containing `p` (map frame, metres).
+    pub fn key_of(&self, p: &Point3<f64>) -> Result<VoxelKey, VoxelMapError> {
+        let s = self.config.voxel_size;
+        let k = [p.x, p.y, p.z].map(|v| (v / s).floor());
+        let limit = f64::from(KEY_LIMIT);
+        if k.iter().all(|v| v.is_finite() && *v >= -limit && *v < limit) {
+            Ok(VoxelKey::new(k[0] as i32, k[1] as i32, k[2] as i32))
+        } else {
+            Err(VoxelMapError::OutOfKeyRange { x: p.x, y: p.y, z: p.z, limit: limit * s })
+        }
+    }
+
+    /// Centre of a voxel, map frame.
+    pub fn centre_of(&self, key: VoxelKey) -> Point3<f64> {
+        let s = self.config.voxel_size;
+        Point3::new((f64::from(key.x) + 0.5) * s, (f64::from(key.y) + 0.5) * s, (f64::from(key.z) + 0.5) * s)
+    }
+
+    /// Axis-aligned box of a voxel, map frame.
+    pub fn aabb_of(&self, key: VoxelKey) -> Aabb {
+        let s = self.config.voxel_size;
+        let mins = Point3::new(f64::from(key.x) * s, f64::from(key.y) * s, f64::from(key.z) * s);
+        Aabb::new(mins, mins + Vector3::repeat(s))
+    }
+
+    /// The voxel with this key, if observed.
+    pub fn get(&self, key: VoxelKey) -> Option<&Voxel> {
+        key.in_range().then(|| self.voxels.get(&key.pack())).flatten()
+    }
+
+    /// Mutable access to a voxel; its column is marked changed.
+    pub fn get_mut(&mut self, key: VoxelKey) -> Option<&mut Voxel> {
+        if !key.in_range() {
+            return None;
+        }
+        let v = self.voxels.get_mut(&key.pack());
+        if v.is_some() {
+            self.dirty_columns.insert(key.column());
+        }
+        v
+    }
+
+    /// The voxel containing `p`, if observed.
+    pub fn voxel_at(&self, p: &Point3<f64>) -> Result<Option<&Voxel>, VoxelMapError> {
+        Ok(self.get(self.key_of(p)?))
+    }
+
+    /// Every voxel, in no particular order.
+    pub fn iter(&self) -> impl Iterator<Item = (VoxelKey, &Voxel)> {
+        self.voxels.iter().map(|(&k, v)| (VoxelKey::unpack(k), v))
+    }
+
+    /// Keys of the observed voxels whose box intersects the ball
+    /// (exact: distance from the centre to the voxel's AABB ≤ radius).
+    pub fn keys_in_sphere(&self, centre: &Point3<f64>, radius: f64) -> Result<Vec<VoxelKey>, VoxelMapError> {
+        if !(radius.is_finite() && radius >= 0.0) {
+            return Err(VoxelMapError::BadQuery(format!("sphere radius {radius} must be finite and >= 0")));
+        }
+        let r = Vector3::repeat(radius);
+        let bounds = Aabb::new(centre - r, centre + r);
+        let mut keys = self.keys_in_aabb(&bounds)?;
+        keys.retain(|&k| self.aabb_of(k).distance_to_local_point(centre, true) <= radius);
+        Ok(keys)
+    }
+
+    /// Observed voxels whose box intersects the ball.
+    pub fn voxels_in_sphere(
+        &self,
+        centre: &Point3<f64>,
+        radius: f64,
+    ) -> Result<Vec<(VoxelKey, &Voxel)>, VoxelMapError> {
+        Ok(self.keys_in_sphere(centre, radius)?.into_iter().filter_map(|k| Some((k, self.get(k)?))).collect())
+    }
+
+    /// Keys of the observed voxels whose box intersects `aabb` (touching counts).
+    pub fn keys_in_aabb(&self, aabb: &Aabb) -> Result<Vec<VoxelKey>, VoxelMapError> {
+        if !(aabb.mins.iter().chain(aabb.maxs.iter()).all(|v| v.is_finite()))
+            || (0..3).any(|i| aabb.mins[i] > aabb.maxs[i])
+        {
+            return Err(VoxelMapError::BadQuery(format!(
+                "box {:?}..{:?} must be finite with mins <= maxs",
+                aabb.mins, aabb.maxs
+            )));
+        }
+        let lo = self.key_of(&aabb.mins)?;
+        let hi = self.key_of(&aabb.maxs)?;
+        let volume = [hi.x - lo.x, hi.y - lo.y, hi.z - lo.z].iter().map(|&d| d as u64 + 1).product::<u64>();
+        let inside =
+            |k: &VoxelKey| (lo.x..=hi.x).contains(&k.x) && (lo.y..=hi.y).contains(&k.y) && (lo.z..=hi.z).contains(&k.z);
+        // Walk whichever is smaller: the box's keys or the map.
+        let mut keys: Vec<VoxelKey> = if volume <= self.voxels.len() as u64 {
+            let mut v = Vec::new();
+            for x in lo.x..=hi.x {
+                for y in lo.y..=hi.y {
+                    for z in lo.z..=hi.z {
+                        let k = VoxelKey::new(x, y, z);
+                        if self.voxels.contains_key(&k.pack()) {
+                            v.push(k);
+                        }
+                    }
+                }
+            }
+            v
+        } else {
+            self.voxels.keys().map(|&p| VoxelKey::unpack(p)).filter(inside).collect()
+        };
+        keys.sort_unstable();
+        Ok(keys)
+    }
+
+    /// Observed voxels whose box intersects `aabb`.
+    pub fn voxels_in_aabb(&self, aabb: &Aabb) -> Result<Vec<(VoxelKey, &Voxel)>, VoxelMapError> {
+        Ok(self.keys_in_aabb(aabb)?.into_iter().filter_map(|k| Some((k, self.get(k)?))).collect())
+    }
+
+    /// Marks every observed voxel within `radius` of `centre` as interacted
+    /// at `stamp` (the touch step). Returns the keys marked.
+    pub fn mark_interacted(
+        &mut self,
+        centre: &Point3<f64>,
+        radius: f64,
+        stamp: f64,
+    ) -> Result<Vec<VoxelKey>, VoxelMapError> {
+        let keys = self.keys_in_sphere(centre, radius)?;
+        for &k in &keys {
+            if let Some(v) = self.get_mut(k) {
+                v.interacted = Some(stamp);
+            }
+        }
+        Ok(keys)
+    }
+
+    /// Columns (x, y keys) whose voxels changed since the last call; the
+    /// costmap's plant layer drains this to update incrementally.
+    pub fn take_dirty_columns(&mut self) -> Vec<(i32, i32)> {
+        let mut v: Vec<_> = self.dirty_columns.drain().collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// Marks every column that holds a voxel as changed (e.g. after the
+    /// costmap was rebuilt from scratch).
+    pub fn mark_all_dirty(&mut self) {
+        let cols: Vec<_> = self.voxels.keys().map(|&p| VoxelKey::unpack(p).column()).collect();
+        self.dirty_columns.extend(cols);
+    }
+
+    /// Inserts or replaces a voxel directly (tests, loading a saved map).
+    pub fn insert(&mut self, key: VoxelKey, voxel: Voxel) -> Result<(), VoxelMapError> {
+        if !key.in_range() {
+            let s = self.config.voxel_size;
+            let c = self.centre_of(key);
+            return Err(VoxelMapError::OutOfKeyRange { x: c.x, y: c.y, z: c.z, limit: f64::from(KEY_LIMIT) * s });
+        }
+        self.voxels.insert(key.pack(), voxel);
+        self.dirty_columns.insert(key.column());
+        Ok(())
+    }
+}
