@@ -4,7 +4,7 @@
 //! poses are `nalgebra::Isometry3<f64>` named `t_<to>_<from>`, so
 //! `p_map = t_map_camera * p_camera`.
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// What is wrong with a camera, a depth image or a pose.
@@ -215,9 +215,31 @@ pub fn check_pose(name: &'static str, pose: &Isometry3<f64>) -> Result<(), Camer
     if t.iter().chain(q.iter()).all(|v| v.is_finite()) { Ok(()) } else { Err(CameraError::NonFinitePose { name }) }
 }
 
+/// The pose `t_map_camera` of an optical frame at `position` (map frame)
+/// looking along heading `yaw` (radians, about map z, 0 = +x) tilted down by
+/// `pitch` (radians, positive looks down), with no roll.
+pub fn optical_pose(position: Point3<f64>, yaw: f64, pitch: f64) -> Isometry3<f64> {
+    let forward = Vector3::new(yaw.cos() * pitch.cos(), yaw.sin() * pitch.cos(), -pitch.sin());
+    let right = Vector3::new(yaw.sin(), -yaw.cos(), 0.0);
+    let down = forward.cross(&right);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[right, down, forward]));
+    Isometry3::from_parts(Translation3::from(position.coords), UnitQuaternion::from_rotation_matrix(&r))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn optical_pose_looks_where_asked() {
+        let t = optical_pose(Point3::new(1.0, 2.0, 0.5), std::f64::consts::FRAC_PI_2, 0.3);
+        let ahead = t * Point3::new(0.0, 0.0, 1.0);
+        assert!((ahead.x - 1.0).abs() < 1e-9 && ahead.y > 2.9 && ahead.z < 0.5);
+        let below = t * Point3::new(0.0, 1.0, 0.0);
+        assert!(below.z < 0.5 - 0.9);
+        let right = t * Point3::new(1.0, 0.0, 0.0);
+        assert!((right.x - 2.0).abs() < 1e-9, "{right}");
+    }
 
     fn cam() -> PinholeIntrinsics {
         PinholeIntrinsics::new(200.0, 210.0, 160.0, 120.0, 320, 240).unwrap()

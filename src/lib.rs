@@ -46,4 +46,5 @@ pub mod camera;
 pub mod costmap;
 pub mod frame;
 pub mod planner;
+pub mod synthetic;
 pub mod voxel_map;

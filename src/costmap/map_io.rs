@@ -3,9 +3,13 @@
 //! Loading follows nav2's `map_io`: a pixel's shade `s = v / 255` becomes an
 //! occupancy `occ = 1 − s` (or `s` with `negate: 1`); in `trinary` mode
 //! `occ > occupied_thresh` → 100, `occ < free_thresh` → 0, else −1; in
-//! `scale` mode the values between the thresholds scale linearly to 1..99.
+//! `scale` mode the values between the thresholds scale linearly to 0..100;
+//! in `raw` mode the pixel value is the occupancy (above 100 → −1).
 //! Saving follows `map_saver` in trinary mode: occupied → 0 (black),
-//! free → 254, unknown → 205.
+//! free → 254, unknown → 205. The YAML written says `free_thresh: 0.196`
+//! (ROS 1's value) although cells are classified free up to 25 %: nav2's
+//! default of 0.25 would read its own unknown grey 205 (occ = 0.196) back as
+//! free.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -72,6 +76,8 @@ pub enum MapMode {
     Trinary,
     /// Linear between the thresholds.
     Scale,
+    /// The pixel value is the occupancy.
+    Raw,
 }
 
 /// The map_server YAML (nav2 field names).
@@ -137,14 +143,13 @@ pub fn load_map_server(yaml_path: &Path) -> Result<OccupancyGridData, MapIoError
     for (col, row, px) in img.enumerate_pixels() {
         let shade = f64::from(px.0[0]) / 255.0;
         let occ = if y.negate == 1 { shade } else { 1.0 - shade };
-        let value = if occ > y.occupied_thresh {
-            100
-        } else if occ < y.free_thresh {
-            0
-        } else if y.mode == MapMode::Scale {
-            (1.0 + 98.0 * (occ - y.free_thresh) / (y.occupied_thresh - y.free_thresh)) as i8
-        } else {
-            -1
+        let value = match y.mode {
+            MapMode::Raw if px.0[0] <= 100 => px.0[0] as i8,
+            MapMode::Raw => -1,
+            _ if occ > y.occupied_thresh => 100,
+            _ if occ < y.free_thresh => 0,
+            MapMode::Scale => ((occ - y.free_thresh) / (y.occupied_thresh - y.free_thresh) * 100.0).round() as i8,
+            MapMode::Trinary => -1,
         };
         // The image's top row is the map's highest y.
         data[geometry.index(col, h - 1 - row)] = value;
@@ -171,12 +176,21 @@ pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), std::io:
 }
 
 /// Saves occupancy data as a map_server pair in trinary mode, like nav2's
-/// `map_saver` with `free_thresh` 0.25 and `occupied_thresh` 0.65. Writes
-/// `<stem>.pgm` beside `yaml_path`, each file atomically.
+/// `map_saver` with `free_thresh` 0.25 and `occupied_thresh` 0.65 (see the
+/// module docs for the threshold written). Writes `<stem>.pgm` beside
+/// `yaml_path`, each file atomically.
 pub fn save_map_server(grid: &OccupancyGridData, yaml_path: &Path) -> Result<(), MapIoError> {
     const FREE_THRESH: f64 = 0.25;
     const OCCUPIED_THRESH: f64 = 0.65;
+    // Just below 50/255, so grey 205 loads as unknown.
+    const FREE_THRESH_WRITTEN: f64 = 0.196;
     let g = &grid.geometry;
+    if grid.data.len() != g.len() {
+        return Err(MapIoError::Geometry {
+            path: yaml_path.into(),
+            message: format!("grid holds {} cells but its geometry says {}x{}", grid.data.len(), g.width, g.height),
+        });
+    }
     let stem = yaml_path.file_stem().and_then(|s| s.to_str()).ok_or_else(|| MapIoError::Geometry {
         path: yaml_path.into(),
         message: "the YAML path has no usable file name".into(),
@@ -211,7 +225,7 @@ pub fn save_map_server(grid: &OccupancyGridData, yaml_path: &Path) -> Result<(),
         origin: [g.origin_x, g.origin_y, 0.0],
         negate: 0,
         occupied_thresh: OCCUPIED_THRESH,
-        free_thresh: FREE_THRESH,
+        free_thresh: FREE_THRESH_WRITTEN,
         mode: MapMode::Trinary,
     };
     let text = serde_norway::to_string(&yaml)

@@ -1,0 +1,149 @@
+//! A minimal analytic scene (flat ground and labelled boxes) that renders
+//! exact depth and oracle semantics. It exists so that tests, benchmarks
+//! and the README example can build realistic frames without the full
+//! greenhouse simulator.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use crate::camera::{DepthImage, PinholeIntrinsics};
+use crate::frame::{Frame, FrameError, SemanticClass, SemanticImage, one_hot};
+
+/// An axis-aligned box with a label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LabelledBox {
+    /// Lower corner, map frame, metres.
+    pub min: Point3<f64>,
+    /// Upper corner, map frame, metres.
+    pub max: Point3<f64>,
+    /// Its class.
+    pub class: SemanticClass,
+    /// Its traversability probability.
+    pub traversability: f32,
+}
+
+impl LabelledBox {
+    /// A box from its corners.
+    pub fn new(min: [f64; 3], max: [f64; 3], class: SemanticClass, traversability: f32) -> Self {
+        Self { min: min.into(), max: max.into(), class, traversability }
+    }
+
+    /// Ray parameter of the first intersection (slab method), if any, with `t > 0`.
+    fn intersect(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<f64> {
+        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+        for a in 0..3 {
+            let inv = 1.0 / d[a];
+            let (mut ta, mut tb) = ((self.min[a] - o[a]) * inv, (self.max[a] - o[a]) * inv);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+            if t0 > t1 {
+                return None;
+            }
+        }
+        (t0 > 0.0).then_some(t0)
+    }
+}
+
+/// A greenhouse aisle seen from its start: plant rows 0.8 m either side
+/// (leaves traversable), pots along them and an end wall 4 m ahead, so
+/// that every return lies between about 0.5 and 4 m. The workload of the
+/// fusion benchmark.
+pub fn aisle_scene() -> SyntheticScene {
+    let mut s = SyntheticScene { ground: true, boxes: Vec::new(), max_depth: 10.0 };
+    for side in [-1.0, 1.0] {
+        let (y0, y1) = if side < 0.0 { (-1.3, -0.8) } else { (0.8, 1.3) };
+        s.boxes.push(LabelledBox::new([0.3, y0, 0.3], [4.0, y1, 1.4], SemanticClass::Plant, 0.8));
+        for i in 0..6 {
+            let x = 0.4 + 0.6 * f64::from(i);
+            let (py0, py1) = if side < 0.0 { (-1.2, -0.9) } else { (0.9, 1.2) };
+            s.boxes.push(LabelledBox::new([x, py0, 0.0], [x + 0.3, py1, 0.3], SemanticClass::ArtificialObject, 0.0));
+        }
+    }
+    s.boxes.push(LabelledBox::new([4.0, -3.0, 0.0], [4.2, 3.0, 3.0], SemanticClass::ArtificialObject, 0.0));
+    s
+}
+
+/// The camera pose used with [`aisle_scene`]: 0.6 m up at the origin,
+/// looking along +x, tilted 0.3 rad down.
+pub fn aisle_camera_pose() -> Isometry3<f64> {
+    crate::camera::optical_pose(Point3::new(0.0, 0.0, 0.6), 0.0, 0.3)
+}
+
+/// Ground at z = 0 plus boxes.
+#[derive(Debug, Clone, Default)]
+pub struct SyntheticScene {
+    /// Whether the ground plane exists.
+    pub ground: bool,
+    /// The boxes.
+    pub boxes: Vec<LabelledBox>,
+    /// Returns beyond this range are dropped (no return), metres.
+    pub max_depth: f64,
+}
+
+impl SyntheticScene {
+    /// Flat ground only, returns to 10 m.
+    pub fn ground_only() -> Self {
+        Self { ground: true, boxes: Vec::new(), max_depth: 10.0 }
+    }
+
+    /// Adds a box.
+    pub fn with_box(mut self, b: LabelledBox) -> Self {
+        self.boxes.push(b);
+        self
+    }
+
+    /// Renders a frame: exact depth (no noise) and oracle semantics at
+    /// `1/stride` resolution, each labelled pixel at `confidence`.
+    pub fn render(
+        &self,
+        k: &PinholeIntrinsics,
+        t_map_camera: &Isometry3<f64>,
+        stride: u32,
+        confidence: f32,
+        stamp: f64,
+    ) -> Result<Frame, FrameError> {
+        let (w, h) = (k.width, k.height);
+        let mut depth = vec![f32::NAN; w as usize * h as usize];
+        let mut label = vec![(SemanticClass::Ground, 0.5f32); w as usize * h as usize];
+        let o = Point3::from(t_map_camera.translation.vector);
+        for row in 0..h {
+            for col in 0..w {
+                let ray_c = k.back_project_pixel(col, row, 1.0).coords;
+                let d = t_map_camera.rotation * ray_c;
+                let mut best = (f64::INFINITY, SemanticClass::Ground, 0.5);
+                if self.ground && d.z < 0.0 {
+                    best = (-o.z / d.z, SemanticClass::Ground, 0.5);
+                }
+                for b in &self.boxes {
+                    if let Some(t) = b.intersect(&o, &d).filter(|&t| t < best.0) {
+                        best = (t, b.class, b.traversability);
+                    }
+                }
+                // t is the depth because ray_c has z = 1.
+                if best.0.is_finite() && best.0 * ray_c.norm() <= self.max_depth {
+                    let i = row as usize * w as usize + col as usize;
+                    depth[i] = best.0 as f32;
+                    label[i] = (best.1, best.2);
+                }
+            }
+        }
+        let mut sem = SemanticImage::uniform(w / stride, h / stride, SemanticClass::Ground, confidence, 0.5)?;
+        for row in 0..h / stride {
+            for col in 0..w / stride {
+                // The label under the low-resolution pixel's centre.
+                let (c, r) = (col * stride + stride / 2, row * stride + stride / 2);
+                let (class, trav) = label[r as usize * w as usize + c as usize];
+                sem.set(col, row, one_hot(class, confidence), trav);
+            }
+        }
+        Ok(Frame {
+            depth: DepthImage::new(w, h, depth)?,
+            intrinsics: *k,
+            t_map_camera: *t_map_camera,
+            semantics: sem,
+            stamp,
+        })
+    }
+}

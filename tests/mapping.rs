@@ -1,0 +1,193 @@
+//! Voxel fusion and costmap behaviour on analytic scenes.
+
+use nalgebra::Point3;
+use plantnav::camera::{PinholeIntrinsics, optical_pose};
+use plantnav::costmap::{
+    CostmapGeometry, FREE_SPACE, InflationConfig, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap, NO_INFORMATION,
+    OccupancyGridData, PlantLayer, PlantLayerConfig, StaticLayer,
+};
+use plantnav::frame::{Frame, SemanticClass};
+use plantnav::planner::{PlanOutcome, Planner};
+use plantnav::synthetic::{LabelledBox, SyntheticScene};
+use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
+
+fn camera() -> PinholeIntrinsics {
+    PinholeIntrinsics::from_fov(1.2, 160, 120).unwrap()
+}
+
+/// A camera 0.6 m up at the origin looking along +x, tilted 0.35 rad down.
+fn frame(scene: &SyntheticScene, stamp: f64) -> Frame {
+    let pose = optical_pose(Point3::new(0.0, 0.0, 0.6), 0.0, 0.35);
+    scene.render(&camera(), &pose, 4, 0.9, stamp).unwrap()
+}
+
+fn geometry() -> CostmapGeometry {
+    CostmapGeometry::new(-1.0, -3.0, 0.05, 140, 120).unwrap()
+}
+
+fn plant_only_costmap() -> LayeredCostmap {
+    let mut c = LayeredCostmap::new(geometry());
+    c.add_layer(PlantLayer::new(PlantLayerConfig::default()));
+    c
+}
+
+fn full_costmap() -> LayeredCostmap {
+    let mut c = plant_only_costmap();
+    c.add_layer(InflationLayer::new(InflationConfig::default()));
+    c
+}
+
+fn block(class: SemanticClass, traversability: f32) -> LabelledBox {
+    LabelledBox::new([2.0, -0.4, 0.0], [2.3, 0.4, 0.5], class, traversability)
+}
+
+#[test]
+fn ground_is_free_and_unseen_is_unknown() {
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    map.integrate(&frame(&SyntheticScene::ground_only(), 0.0)).unwrap();
+    let mut cm = plant_only_costmap();
+    cm.update(&mut map);
+    let m = cm.master();
+    assert_eq!(m.cost_at(2.0, 0.0), Some(FREE_SPACE));
+    assert_eq!(m.cost_at(-0.5, 0.0), Some(NO_INFORMATION), "behind the camera");
+}
+
+#[test]
+fn traversable_plant_column_is_passable_and_artificial_object_lethal() {
+    let passable = PlantLayerConfig::default().passable_cost;
+    for (class, trav, want) in [
+        (SemanticClass::Plant, 0.9, passable),
+        (SemanticClass::ArtificialObject, 0.9, LETHAL_OBSTACLE),
+        (SemanticClass::Plant, 0.1, LETHAL_OBSTACLE),
+    ] {
+        let scene = SyntheticScene::ground_only().with_box(block(class, trav));
+        let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+        for i in 0..3 {
+            map.integrate(&frame(&scene, f64::from(i))).unwrap();
+        }
+        let mut cm = plant_only_costmap();
+        cm.update(&mut map);
+        assert_eq!(cm.master().cost_at(2.02, 0.0), Some(want), "{class:?} trav {trav}");
+        assert_eq!(cm.master().cost_at(1.5, 0.0), Some(FREE_SPACE));
+    }
+}
+
+#[test]
+fn an_obstacle_that_moves_away_is_cleared_by_later_rays() {
+    let with_box = SyntheticScene::ground_only().with_box(block(SemanticClass::ArtificialObject, 0.0));
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    let mut cm = full_costmap();
+    for i in 0..10 {
+        map.integrate(&frame(&with_box, f64::from(i))).unwrap();
+    }
+    cm.update(&mut map);
+    assert_eq!(cm.master().cost_at(2.02, 0.0), Some(LETHAL_OBSTACLE));
+    // The box's face lies on a voxel boundary: look on both sides of it.
+    let face = Point3::new(2.0, 0.0, 0.3);
+    assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty());
+
+    let without = SyntheticScene::ground_only();
+    let mut removed = 0;
+    for i in 10..40 {
+        removed += map.integrate(&frame(&without, f64::from(i))).unwrap().voxels_removed;
+        cm.update(&mut map);
+    }
+    assert!(removed > 0);
+    assert!(map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "the box face is still in the map");
+    let c = cm.master().cost_at(2.02, 0.0).unwrap();
+    assert!(c == FREE_SPACE || c == NO_INFORMATION, "cost {c} where the box was");
+    assert!(Planner::default().plan(cm.master(), (0.5, 0.0), (3.0, 0.0)).unwrap().is_path());
+}
+
+#[test]
+fn incremental_update_equals_a_full_rebuild() {
+    let scenes = [
+        SyntheticScene::ground_only().with_box(block(SemanticClass::ArtificialObject, 0.0)),
+        SyntheticScene::ground_only().with_box(block(SemanticClass::Plant, 0.9)),
+        SyntheticScene::ground_only(),
+    ];
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    let mut incremental = full_costmap();
+    for (i, scene) in scenes.iter().cycle().take(12).enumerate() {
+        map.integrate(&frame(scene, i as f64)).unwrap();
+        let b = incremental.update(&mut map);
+        if i > 0 {
+            assert!(b.count() < u64::from(geometry().width * geometry().height), "update {i} recomputed everything");
+        }
+        let mut rebuilt = full_costmap();
+        rebuilt.update(&mut map);
+        assert_eq!(incremental.master(), rebuilt.master(), "after frame {i}");
+    }
+}
+
+/// A static map that knows the corridor (|y| < 0.6 m) and nothing else is free.
+fn corridor_static_layer() -> StaticLayer {
+    let g = geometry();
+    let data = (0..g.height)
+        .flat_map(|j| (0..g.width).map(move |i| (i, j)))
+        .map(|(i, j)| if g.cell_centre(i, j).1.abs() < 0.6 { 0 } else { 100 })
+        .collect();
+    StaticLayer::new(OccupancyGridData { geometry: g, data })
+}
+
+#[test]
+fn a_blocked_corridor_has_no_path_and_names_its_blockers() {
+    // Walls either side of a 1.2 m corridor, and in one case a box across it at x = 2.
+    let wall =
+        |y0: f64, y1: f64| LabelledBox::new([0.0, y0, 0.0], [4.0, y1, 0.8], SemanticClass::ArtificialObject, 0.0);
+    let open = SyntheticScene::ground_only().with_box(wall(-0.9, -0.6)).with_box(wall(0.6, 0.9));
+    let across = LabelledBox::new([2.0, -0.6, 0.0], [2.2, 0.6, 0.5], SemanticClass::ArtificialObject, 0.0);
+    let blocked = open.clone().with_box(across);
+    for (scene, expect_path) in [(&open, true), (&blocked, false)] {
+        let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+        for i in 0..3 {
+            map.integrate(&frame(scene, f64::from(i))).unwrap();
+        }
+        let mut cm = LayeredCostmap::new(geometry());
+        cm.add_layer(corridor_static_layer())
+            .add_layer(PlantLayer::new(PlantLayerConfig::default()))
+            .add_layer(InflationLayer::new(InflationConfig::default()));
+        cm.update(&mut map);
+        let outcome = Planner::default().plan(cm.master(), (0.8, 0.0), (3.0, 0.0)).unwrap();
+        match (outcome, expect_path) {
+            (PlanOutcome::Path(p), true) => assert!(p.length >= 2.1),
+            (PlanOutcome::Blocked(b), false) => {
+                assert!(!b.blocking_cells.is_empty());
+                let g = cm.master().geometry();
+                for &(i, j) in &b.blocking_cells {
+                    let (x, y) = g.cell_centre(i, j);
+                    assert_eq!(cm.master().cost(i, j), LETHAL_OBSTACLE);
+                    // The box's visible face, not the walls.
+                    assert!((1.95..2.3).contains(&x) && y.abs() < 0.5, "blocker at ({x}, {y})");
+                }
+            }
+            (o, want) => panic!("expected path = {want}, got {o:?}"),
+        }
+    }
+}
+
+#[test]
+fn sphere_query_is_exact() {
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    let scene = SyntheticScene::ground_only().with_box(block(SemanticClass::Plant, 0.9));
+    map.integrate(&frame(&scene, 0.0)).unwrap();
+    let centre = Point3::new(2.0, 0.05, 0.25);
+    let r = 0.12;
+    let got = map.keys_in_sphere(&centre, r).unwrap();
+    let mut want: Vec<_> = map
+        .iter()
+        .filter(|(k, _)| {
+            let b = map.aabb_of(*k);
+            let closest =
+                Point3::from(centre.coords.zip_zip_map(&b.mins.coords, &b.maxs.coords, |c, lo, hi| c.clamp(lo, hi)));
+            (closest - centre).norm() <= r
+        })
+        .map(|(k, _)| k)
+        .collect();
+    want.sort_unstable();
+    assert!(!got.is_empty());
+    assert_eq!(got, want);
+    let marked = map.mark_interacted(&centre, r, 7.0).unwrap();
+    assert_eq!(marked, want);
+    assert!(marked.iter().all(|&k| map.get(k).unwrap().interacted == Some(7.0)));
+}
