@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use nalgebra::{Isometry3, Vector3};
 use plantnav::camera::PinholeIntrinsics;
 use plantnav::costmap::{
     CostmapGeometry, InflationConfig, InflationLayer, LayeredCostmap, OccupancyGridData, PlantLayer, StaticLayer,
@@ -11,18 +12,32 @@ use plantnav::frame::Frame;
 use plantnav::synthetic::{aisle_camera_pose, aisle_scene};
 use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
 
-/// A rendered aisle frame at `width × height` (an 87° RGB-D camera), with
-/// scene-model output at 1/4 resolution.
-pub fn aisle_frame(width: u32, height: u32) -> Frame {
+/// Eight frames of a robot driving 0.7 m into the aisle while its camera
+/// sways ±0.15 rad, at `width × height` (an 87° RGB-D camera), scene-model
+/// output at 1/4 resolution. Each frame sees voxels the others made, so
+/// fusing them in turn exercises clearing as driving does.
+pub fn aisle_frames(width: u32, height: u32) -> Vec<Frame> {
     let k = PinholeIntrinsics::from_fov(87f64.to_radians(), width, height).expect("valid camera");
-    aisle_scene().render(&k, &aisle_camera_pose(), 4, 0.85, 0.0).expect("valid frame")
+    (0..8)
+        .map(|i| {
+            let x = 0.1 * f64::from(i);
+            let yaw = 0.15 * (f64::from(i) * 1.3).sin();
+            let pose = Isometry3::translation(x, 0.0, 0.0) * aisle_camera_pose() * rotation_about_y(yaw);
+            aisle_scene().render(&k, &pose, 4, 0.85, f64::from(i) / 30.0).expect("valid frame")
+        })
+        .collect()
 }
 
-/// A map at 0.05 m that has already fused `frame` a few times.
-pub fn warm_map(frame: &Frame) -> VoxelMap {
+/// Pans an optical frame by `angle` (about its own y axis, which points down).
+fn rotation_about_y(angle: f64) -> Isometry3<f64> {
+    Isometry3::rotation(Vector3::y() * angle)
+}
+
+/// A map at 0.05 m that has already fused every frame twice.
+pub fn warm_map(frames: &[Frame]) -> VoxelMap {
     let mut map = VoxelMap::new(VoxelMapConfig::default()).expect("valid config");
-    for _ in 0..3 {
-        map.integrate(frame).expect("valid frame");
+    for f in frames.iter().chain(frames) {
+        map.integrate(f).expect("valid frame");
     }
     map
 }

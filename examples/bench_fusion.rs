@@ -1,7 +1,10 @@
-//! Prints one line of figures: fusion with ray clearing at 320×240 and
-//! 640×480, an incremental costmap update of a 20 m × 20 m map, A* across a
-//! 400 × 400 greenhouse, and — when the PyPI package `pyoctomap` is
-//! importable — OctoMap's `insertPointCloud` on the same cloud and origin.
+//! Prints one line of figures (medians): fusion with ray clearing at
+//! 320×240 and 640×480 while the camera drives into an aisle, OctoMap's
+//! `insertPointCloud` on the same clouds and origins when the PyPI package
+//! `pyoctomap` is importable, an incremental costmap update of a
+//! 20 m × 20 m map after one frame, and A* corner to corner across 400 × 400
+//! cells: the greenhouse bay as mapped, and bench rows that force the path
+//! through every aisle (the worst case).
 //!
 //! `cargo run --release --example bench_fusion [-- --repeats N]`
 
@@ -11,7 +14,8 @@ use std::time::Instant;
 
 use nalgebra::Point3;
 use plantnav::frame::Frame;
-use plantnav::planner::Planner;
+use plantnav::planner::{PlanOutcome, Planner};
+use plantnav::voxel_map::VoxelMapConfig;
 
 #[path = "../benches/workloads.rs"]
 mod workloads;
@@ -34,15 +38,15 @@ fn time(n: usize, mut f: impl FnMut()) -> f64 {
     )
 }
 
-/// The frame's in-range returns as a map-frame cloud.
-fn cloud(frame: &Frame, max_range: f64) -> Vec<Point3<f64>> {
+/// The frame's valid returns beyond `min_range`, as a map-frame cloud.
+fn cloud(frame: &Frame, min_range: f64) -> Vec<Point3<f64>> {
     let k = &frame.intrinsics;
     let mut out = Vec::new();
     for row in 0..k.height {
         for col in 0..k.width {
             if let Some(z) = frame.depth.get(col, row) {
                 let p = k.back_project_pixel(col, row, z);
-                if p.coords.norm() <= max_range {
+                if p.coords.norm() >= min_range {
                     out.push(frame.t_map_camera * p);
                 }
             }
@@ -51,27 +55,32 @@ fn cloud(frame: &Frame, max_range: f64) -> Vec<Point3<f64>> {
     out
 }
 
-/// OctoMap's points per second on `points` from `frame`'s origin, if pyoctomap is importable.
-fn octomap_points_per_s(frame: &Frame, points: &[Point3<f64>], max_range: f64, repeats: usize) -> Result<f64, String> {
+/// OctoMap's points per second on the frames' clouds and origins, if pyoctomap is importable.
+fn octomap_points_per_s(frames: &[Frame], cfg: &VoxelMapConfig, rounds: usize) -> Result<f64, String> {
     let probe = Command::new("python3").args(["-c", "import pyoctomap"]).output().map_err(|e| e.to_string())?;
     if !probe.status.success() {
         return Err("pyoctomap not importable".into());
     }
-    let mut path = std::env::temp_dir();
-    path.push(format!("plantnav_cloud_{}.f64", std::process::id()));
-    let mut f = std::fs::File::create(&path).map_err(|e| e.to_string())?;
-    for p in points {
-        for v in [p.x, p.y, p.z] {
-            f.write_all(&v.to_le_bytes()).map_err(|e| e.to_string())?;
+    let mut bytes = Vec::new();
+    for f in frames {
+        let o = f.t_map_camera.translation.vector;
+        let points = cloud(f, cfg.min_range);
+        for v in [o.x, o.y, o.z, points.len() as f64] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        for p in &points {
+            for v in [p.x, p.y, p.z] {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
         }
     }
-    drop(f);
-    let o = frame.t_map_camera.translation.vector;
+    let mut path = std::env::temp_dir();
+    path.push(format!("plantnav_clouds_{}.f64", std::process::id()));
+    std::fs::File::create(&path).and_then(|mut f| f.write_all(&bytes)).map_err(|e| e.to_string())?;
     let out = Command::new("python3")
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/octomap_bench.py"))
         .arg(&path)
-        .args([o.x, o.y, o.z, max_range].map(|v| v.to_string()))
-        .arg(repeats.to_string())
+        .args([cfg.max_range.to_string(), rounds.to_string()])
         .output()
         .map_err(|e| e.to_string());
     let _ = std::fs::remove_file(&path);
@@ -87,57 +96,63 @@ fn octomap_points_per_s(frame: &Frame, points: &[Point3<f64>], max_range: f64, r
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let repeats = args.iter().position(|a| a == "--repeats").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(30);
+    let repeats = args.iter().position(|a| a == "--repeats").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(40);
+    let cfg = VoxelMapConfig::default();
 
     let mut line = Vec::new();
     let mut ours_320 = 0.0;
-    let mut frame_320 = None;
+    let mut frames_320 = Vec::new();
     for (w, h) in [(320u32, 240u32), (640, 480)] {
-        let frame = workloads::aisle_frame(w, h);
-        let mut map = workloads::warm_map(&frame);
-        let stats = map.integrate(&frame).unwrap();
-        let t = time(repeats, || {
-            map.integrate(&frame).unwrap();
-        });
-        let pps = stats.rays_cast as f64 / t;
+        let frames = workloads::aisle_frames(w, h);
+        let mut map = workloads::warm_map(&frames);
+        let mut rays = Vec::new();
+        let times: Vec<f64> = (0..repeats)
+            .map(|i| {
+                let t = Instant::now();
+                let stats = map.integrate(&frames[i % frames.len()]).unwrap();
+                let dt = t.elapsed().as_secs_f64();
+                rays.push(stats.rays_cast as f64);
+                dt
+            })
+            .collect();
+        let t = median(times);
+        let pps = median(rays) / t;
         line.push(format!("fuse {w}x{h}: {:.2} ms ({:.2} Mpts/s, {} voxels)", t * 1e3, pps / 1e6, map.len()));
         if w == 320 {
             ours_320 = pps;
-            frame_320 = Some(frame);
+            frames_320 = frames;
         }
     }
-    let frame = frame_320.expect("measured above");
-    let max_range = plantnav::voxel_map::VoxelMapConfig::default().max_range;
-    match octomap_points_per_s(&frame, &cloud(&frame, max_range), max_range, repeats.min(10)) {
+    match octomap_points_per_s(&frames_320, &cfg, repeats.div_ceil(frames_320.len()).min(3)) {
         Ok(octo) => line.push(format!("octomap 320x240: {:.3} Mpts/s (plantnav {:.1}x)", octo / 1e6, ours_320 / octo)),
         Err(e) => line.push(format!("octomap: skipped ({e})")),
     }
 
-    let mut map = workloads::warm_map(&frame);
+    let mut map = workloads::warm_map(&frames_320);
     let mut cm = workloads::greenhouse_costmap();
     cm.update(&mut map);
-    let mut cells = 0;
+    let mut cells = Vec::new();
     let t = median(
         (0..repeats)
-            .map(|_| {
-                map.integrate(&frame).unwrap();
+            .map(|i| {
+                map.integrate(&frames_320[i % frames_320.len()]).unwrap();
                 let t = Instant::now();
-                cells = cm.update(&mut map).count();
+                cells.push(cm.update(&mut map).count() as f64);
                 t.elapsed().as_secs_f64()
             })
             .collect(),
     );
-    line.push(format!("costmap update 20x20 m: {:.2} ms ({cells} cells)", t * 1e3));
+    line.push(format!("costmap update 20x20 m: {:.2} ms ({:.0} cells)", t * 1e3, median(cells)));
 
-    let serp = workloads::serpentine_costmap();
     let planner = Planner::default();
-    let mut len = 0.0;
-    let t = time(repeats, || {
-        if let plantnav::planner::PlanOutcome::Path(p) = planner.plan(serp.master(), (-9.5, -9.8), (9.5, 9.5)).unwrap()
-        {
-            len = p.length;
-        }
-    });
-    line.push(format!("A* 400x400 serpentine: {:.2} ms ({len:.1} m path)", t * 1e3));
+    for (name, costmap) in [("greenhouse", &cm), ("serpentine", &workloads::serpentine_costmap())] {
+        let mut len = 0.0;
+        let t = time(repeats, || {
+            if let PlanOutcome::Path(p) = planner.plan(costmap.master(), (-9.5, -9.5), (9.5, 9.5)).unwrap() {
+                len = p.length;
+            }
+        });
+        line.push(format!("A* 400x400 {name}: {:.2} ms ({len:.1} m path)", t * 1e3));
+    }
     println!("{}", line.join(" | "));
 }

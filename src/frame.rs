@@ -214,7 +214,7 @@ impl SemanticImage {
     /// this image (see the module docs).
     pub fn stride_from(&self, depth_w: u32, depth_h: u32) -> Result<u32, FrameError> {
         let mismatch = || FrameError::ResolutionMismatch { prob_w: self.width, prob_h: self.height, depth_w, depth_h };
-        if depth_w % self.width != 0 || depth_h % self.height != 0 {
+        if !depth_w.is_multiple_of(self.width) || !depth_h.is_multiple_of(self.height) {
             return Err(mismatch());
         }
         let k = depth_w / self.width;

@@ -10,37 +10,38 @@
 //! [`planner`]. See `DESIGN.md` for the method and the data flow.
 //!
 //! ```
-//! use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-//! use plantnav::camera::{DepthImage, PinholeIntrinsics};
+//! use nalgebra::Point3;
+//! use plantnav::camera::{PinholeIntrinsics, optical_pose};
 //! use plantnav::costmap::{CostmapGeometry, InflationLayer, LayeredCostmap, PlantLayer};
-//! use plantnav::frame::{Frame, SemanticClass, SemanticImage};
-//! use plantnav::planner::{Planner, PlannerConfig};
+//! use plantnav::frame::SemanticClass;
+//! use plantnav::planner::{PlanOutcome, Planner};
+//! use plantnav::synthetic::{LabelledBox, SyntheticScene};
 //! use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
 //!
-//! // A camera 0.5 m up, looking along +x at flat ground.
-//! let k = PinholeIntrinsics::from_fov(1.2, 64, 48)?;
-//! let t_map_camera = Isometry3::from_parts(
-//!     Vector3::new(0.0, 0.0, 0.5).into(),
-//!     UnitQuaternion::from_euler_angles(-std::f64::consts::FRAC_PI_2 - 0.4, 0.0, -std::f64::consts::FRAC_PI_2),
-//! );
-//! let depth = DepthImage::new(64, 48, vec![f32::NAN; 64 * 48])?; // fill from your sensor
-//! let semantics = SemanticImage::uniform(16, 12, SemanticClass::Ground, 0.9, 0.5)?; // 1/4 resolution
-//! let frame = Frame { depth, intrinsics: k, t_map_camera, semantics, stamp: 0.0 };
+//! // One frame: registered depth, class probabilities and traversability (at
+//! // 1/4 resolution), the camera pose. On a robot they come from the sensor
+//! // and the scene model; here from a scene with leaves across the way.
+//! let camera = PinholeIntrinsics::from_fov(1.5, 320, 240)?;
+//! let t_map_camera = optical_pose(Point3::new(0.0, 0.0, 0.6), 0.0, 0.3);
+//! let leaves = LabelledBox::new([1.52, -0.6, 0.0], [1.8, 0.6, 0.8], SemanticClass::Plant, 0.9);
+//! let frame = SyntheticScene::ground_only().with_box(leaves).render(&camera, &t_map_camera, 4, 0.9, 0.0)?;
 //!
+//! // Fuse it, flatten it into a costmap, check a path.
 //! let mut map = VoxelMap::new(VoxelMapConfig::default())?;
 //! map.integrate(&frame)?;
+//! let mut costmap = LayeredCostmap::new(CostmapGeometry::new(-1.0, -3.0, 0.05, 120, 120)?);
+//! costmap.add_layer(PlantLayer::new(Default::default())).add_layer(InflationLayer::new(Default::default()));
+//! costmap.update(&mut map);
+//! assert_eq!(costmap.master().cost_at(1.53, 0.0), Some(50)); // a passable plant, not a wall
 //!
-//! let geometry = CostmapGeometry::new(-5.0, -5.0, 0.05, 200, 200)?;
-//! let mut costmap = LayeredCostmap::new(geometry);
-//! costmap.add_layer(PlantLayer::new(Default::default()));
-//! costmap.add_layer(InflationLayer::new(Default::default()));
-//! costmap.update(&mut map)?;
-//!
-//! let planner = Planner::new(PlannerConfig::default());
-//! let result = planner.plan(costmap.master(), (0.0, 0.0), (3.0, 0.0))?;
-//! println!("path found: {}", result.is_path());
+//! match Planner::default().plan(costmap.master(), (0.5, 0.0), (2.5, 0.0))? {
+//!     PlanOutcome::Path(p) => println!("{:.1} m, cost {:.1}", p.length, p.cost),
+//!     PlanOutcome::Blocked(b) => println!("blocked by {:?}", b.blocking_cells),
+//! }
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
+
+#![warn(missing_docs)]
 
 pub mod camera;
 pub mod costmap;
@@ -48,3 +49,8 @@ pub mod frame;
 pub mod planner;
 pub mod synthetic;
 pub mod voxel_map;
+
+/// The README's code runs as a doctest, so it cannot rot.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

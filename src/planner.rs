@@ -68,6 +68,25 @@ impl Default for PlannerConfig {
     }
 }
 
+impl PlannerConfig {
+    /// Checks the ranges; [`Planner::plan`] calls this too.
+    pub fn validate(&self) -> Result<(), PlanError> {
+        if self.unknown_cost > 252 {
+            return Err(PlanError::BadConfig(format!("unknown_cost = {} must be <= 252", self.unknown_cost)));
+        }
+        if !(self.cost_weight.is_finite() && (0.0..=100.0).contains(&self.cost_weight)) {
+            return Err(PlanError::BadConfig(format!("cost_weight = {} must be in [0, 100]", self.cost_weight)));
+        }
+        if !(self.inscribed_radius.is_finite() && self.inscribed_radius >= 0.0) {
+            return Err(PlanError::BadConfig(format!(
+                "inscribed_radius = {} must be finite and >= 0",
+                self.inscribed_radius
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// A path to the goal.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Path {
@@ -111,11 +130,13 @@ impl PlanOutcome {
 
 /// Integer cost units per cell step: the heuristic stays admissible and the
 /// search exact.
-const STRAIGHT: u128 = 1000;
-const DIAGONAL: u128 = 1414;
-/// Larger than any passable path on a grid within `MAX_CELLS`; `u128`
-/// sums cannot overflow however many impassable cells a path enters.
-const IMPASSABLE_PENALTY: u128 = 1 << 64;
+const STRAIGHT: u64 = 1000;
+const DIAGONAL: u64 = 1414;
+/// Added for entering an impassable cell. It exceeds every passable path
+/// shorter than 2³⁵ / (1414 · (1 + 100)) ≈ 240 000 cells (12 km at 0.05 m),
+/// so the search crosses impassable cells only when it must, and a path
+/// over at most `MAX_CELLS` cells still sums below `u64::MAX`.
+const IMPASSABLE_PENALTY: u64 = 1 << 35;
 
 /// A* path checker over a costmap.
 #[derive(Debug, Clone, Default)]
@@ -131,18 +152,7 @@ impl Planner {
 
     /// A planner from checked settings.
     pub fn try_new(config: PlannerConfig) -> Result<Self, PlanError> {
-        if config.unknown_cost > 252 {
-            return Err(PlanError::BadConfig(format!("unknown_cost = {} must be <= 252", config.unknown_cost)));
-        }
-        if !(config.cost_weight.is_finite() && (0.0..=1000.0).contains(&config.cost_weight)) {
-            return Err(PlanError::BadConfig(format!("cost_weight = {} must be in [0, 1000]", config.cost_weight)));
-        }
-        if !(config.inscribed_radius.is_finite() && config.inscribed_radius >= 0.0) {
-            return Err(PlanError::BadConfig(format!(
-                "inscribed_radius = {} must be finite and >= 0",
-                config.inscribed_radius
-            )));
-        }
+        config.validate()?;
         Ok(Self::new(config))
     }
 
@@ -162,6 +172,7 @@ impl Planner {
 
     /// Plans from `start` to `goal` (map frame, metres).
     pub fn plan(&self, costmap: &Costmap2D, start: (f64, f64), goal: (f64, f64)) -> Result<PlanOutcome, PlanError> {
+        self.config.validate()?;
         let g = *costmap.geometry();
         let cell = |which, (x, y): (f64, f64)| {
             if !(x.is_finite() && y.is_finite()) {
@@ -175,13 +186,19 @@ impl Planner {
         let pack = |(i, j): (u32, u32)| j as u64 * g.width as u64 + i as u64;
         let unpack = |n: u64| ((n % g.width as u64) as u32, (n / g.width as u64) as u32);
         let weight = self.config.cost_weight / 252.0;
-        let step = |base: u128, c: u8| (base as f64 * (1.0 + weight * f64::from(c))).round() as u128;
+        // Step costs per cell cost, straight and diagonal, computed once.
+        let table = |base: u64| -> [u64; 256] {
+            std::array::from_fn(|c| (base as f64 * (1.0 + weight * c as f64)).round() as u64)
+        };
+        let (straight_steps, diagonal_steps) = (table(STRAIGHT), table(DIAGONAL));
         let blocked = |i: u32, j: u32| self.passable_cost(costmap.cost(i, j)).is_none();
         let (ti, tj) = (i64::from(t.0), i64::from(t.1));
 
         let successors = |&n: &u64| {
             let (i, j) = unpack(n);
-            let mut out = Vec::with_capacity(8);
+            // A fixed array, not a Vec: this runs once per expanded cell.
+            let mut out = [(0u64, 0u64); 8];
+            let mut len = 0;
             for (di, dj) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
                 let (ni, nj) = (i64::from(i) + di, i64::from(j) + dj);
                 if ni < 0 || nj < 0 || ni >= w || nj >= h {
@@ -193,29 +210,28 @@ impl Planner {
                 if diagonal && (blocked((i64::from(i) + di) as u32, j) || blocked(i, (i64::from(j) + dj) as u32)) {
                     continue;
                 }
-                let base = if diagonal { DIAGONAL } else { STRAIGHT };
+                let steps = if diagonal { &diagonal_steps } else { &straight_steps };
                 let c = match self.passable_cost(costmap.cost(ni, nj)) {
-                    Some(c) => step(base, c),
-                    None => IMPASSABLE_PENALTY + step(base, 252),
+                    Some(c) => steps[c as usize],
+                    None => IMPASSABLE_PENALTY + steps[252],
                 };
-                out.push((pack((ni, nj)), c));
+                out[len] = (pack((ni, nj)), c);
+                len += 1;
             }
-            out
+            out.into_iter().take(len)
         };
         let heuristic = |&n: &u64| {
             let (i, j) = unpack(n);
-            let (dx, dy) =
-                (u128::from((i64::from(i) - ti).unsigned_abs()), u128::from((i64::from(j) - tj).unsigned_abs()));
+            let (dx, dy) = ((i64::from(i) - ti).unsigned_abs(), (i64::from(j) - tj).unsigned_abs());
             let (lo, hi) = (dx.min(dy), dx.max(dy));
             STRAIGHT * (hi - lo) + DIAGONAL * lo
         };
-        // The start cell's own cost is paid too: standing in an obstacle is blocked.
-        let start_penalty = if blocked(s.0, s.1) { IMPASSABLE_PENALTY } else { 0 };
         let (nodes, total) = astar(&pack(s), successors, heuristic, |&n| n == pack(t))
             .expect("every cell is reachable in the relaxed search");
         let cells: Vec<(u32, u32)> = nodes.into_iter().map(unpack).collect();
 
-        if total + start_penalty < IMPASSABLE_PENALTY {
+        // The start cell counts too: a robot standing in an obstacle is blocked.
+        if cells.iter().all(|&(i, j)| !blocked(i, j)) {
             let waypoints: Vec<_> = cells.iter().map(|&(i, j)| g.cell_centre(i, j)).collect();
             let length = waypoints.windows(2).map(|p| (p[1].0 - p[0].0).hypot(p[1].1 - p[0].1)).sum();
             let cost = total as f64 / STRAIGHT as f64 * g.resolution;

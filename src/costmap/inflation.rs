@@ -229,9 +229,9 @@ mod tests {
             let f: Vec<f64> = f.into_iter().map(|x| x.unwrap_or(f64::INFINITY)).collect();
             let mut out = vec![0.0; f.len()];
             edt_1d(&f, &mut out, &mut Vec::new(), &mut Vec::new());
-            for q in 0..f.len() {
+            for (q, &got) in out.iter().enumerate() {
                 let want = (0..f.len()).map(|p| (q as f64 - p as f64).powi(2) + f[p]).fold(f64::INFINITY, f64::min);
-                prop_assert!((out[q] - want).abs() < 1e-9 || (out[q].is_infinite() && want.is_infinite()), "q {} got {} want {}", q, out[q], want);
+                prop_assert!((got - want).abs() < 1e-9 || (got.is_infinite() && want.is_infinite()), "q {} got {} want {}", q, got, want);
             }
         }
     }

@@ -1,21 +1,15 @@
 //! Fusing one frame: hits, free-space clearing, semantic updates.
 //!
 //! Like OctoMap's `insertPointCloud`, a frame updates each voxel at most
-//! once, and a voxel hit in this frame is never cleared by it (occupied wins,
-//! so grazing rays do not eat the floor). Unlike OctoMap, free voxels are
-//! not collected into a hash set: each ray's DDA walk sets bits in a dense
-//! frame-local bitset over the box the rays span, and only voxels that
-//! already exist are looked up against it afterwards. A missing voxel cannot
-//! be made "more free", so nothing is lost.
-//!
-//! Semantics: all depth pixels that land in one voxel in one frame are
-//! averaged into one observation before the Bayesian update, because
-//! neighbouring pixels of one image are not independent evidence.
+//! once. All depth pixels that land in one voxel in one frame are averaged
+//! into one observation before the Bayesian update, because neighbouring
+//! pixels of one image are not independent evidence. Which voxels a frame
+//! clears is decided in [`super::clearing`].
 
 use nalgebra::Point3;
 use rustc_hash::FxHashMap;
 
-use super::raycast::for_each_voxel_on_segment;
+use super::clearing::{ClearingMethod, FrameRays, missed_by_projection, missed_by_walk};
 use super::voxel::Voxel;
 use super::{VoxelKey, VoxelMap, VoxelMapError};
 use crate::frame::{Frame, NUM_CLASSES};
@@ -46,37 +40,12 @@ struct HitSum {
 #[derive(Debug, Clone, Default)]
 pub(super) struct Scratch {
     hits: FxHashMap<u64, HitSum>,
-    /// Ray end points in voxel units, and whether the end voxel is free too.
-    rays: Vec<([f64; 3], bool)>,
-    free: Vec<u64>,
+    ends: Vec<([f64; 3], bool)>,
+    t_end: Vec<f32>,
+    candidates: Vec<VoxelKey>,
+    missed: Vec<VoxelKey>,
     bits: Vec<u64>,
-}
-
-/// A dense bitset over the key box `lo ..= lo + dims − 1`.
-struct FreeBits<'a> {
-    lo: [i32; 3],
-    dims: [usize; 3],
-    bits: &'a mut Vec<u64>,
-}
-
-impl FreeBits<'_> {
-    fn index(&self, k: VoxelKey) -> Option<usize> {
-        let d = [k.x - self.lo[0], k.y - self.lo[1], k.z - self.lo[2]];
-        if d.iter().zip(&self.dims).any(|(&v, &n)| v < 0 || v as usize >= n) {
-            return None;
-        }
-        Some((d[0] as usize * self.dims[1] + d[1] as usize) * self.dims[2] + d[2] as usize)
-    }
-
-    fn set(&mut self, k: VoxelKey) {
-        if let Some(i) = self.index(k) {
-            self.bits[i >> 6] |= 1 << (i & 63);
-        }
-    }
-
-    fn get(&self, k: VoxelKey) -> bool {
-        self.index(k).is_some_and(|i| self.bits[i >> 6] & (1 << (i & 63)) != 0)
-    }
+    block_bits: Vec<u64>,
 }
 
 impl VoxelMap {
@@ -103,15 +72,17 @@ impl VoxelMap {
 
         let mut scratch = std::mem::take(&mut self.scratch);
         scratch.hits.clear();
-        scratch.rays.clear();
+        scratch.ends.clear();
+        scratch.t_end.clear();
         let mut stats = IntegrationStats::default();
+        let key_of = |p: [f64; 3]| VoxelKey::new(p[0].floor() as i32, p[1].floor() as i32, p[2].floor() as i32);
         let o = [origin.x / s, origin.y / s, origin.z / s];
-        let mut lo = o.map(|v| v.floor() as i32);
-        let mut hi = lo;
+        let (mut lo, mut hi) = (key_of(o), key_of(o));
 
         let k = &frame.intrinsics;
         for row in 0..k.height {
             for col in 0..k.width {
+                scratch.t_end.push(f32::NAN);
                 let Some(z) = frame.depth.get(col, row) else { continue };
                 let p_c = k.back_project_pixel(col, row, z);
                 let range = p_c.coords.norm();
@@ -121,13 +92,9 @@ impl VoxelMap {
                 let p_m = t * p_c;
                 let hit = range <= cfg.max_range;
                 if hit {
-                    let key = VoxelKey::new(
-                        (p_m.x / s).floor() as i32,
-                        (p_m.y / s).floor() as i32,
-                        (p_m.z / s).floor() as i32,
-                    );
                     let probs = frame.semantics.class_probs(col / stride, row / stride);
                     let trav = frame.semantics.traversability(col / stride, row / stride);
+                    let key = key_of([p_m.x / s, p_m.y / s, p_m.z / s]);
                     let e = scratch.hits.entry(key.pack()).or_insert(HitSum {
                         probs: [0.0; NUM_CLASSES],
                         traversability: 0.0,
@@ -140,48 +107,56 @@ impl VoxelMap {
                     e.count += 1;
                     stats.points_inserted += 1;
                 }
-                // Clearing segment, truncated at max_ray_length.
-                let (end, include_end) = if range > cfg.max_ray_length {
-                    (origin + (p_m - origin) * (cfg.max_ray_length / range), true)
+                // The clearing segment, truncated at max_ray_length.
+                let (end, t_end, include_end) = if range > cfg.max_ray_length {
+                    let f = cfg.max_ray_length / range;
+                    (origin + (p_m - origin) * f, z * f, true)
                 } else {
-                    (p_m, !hit)
+                    (p_m, z, !hit)
                 };
                 let e = [end.x / s, end.y / s, end.z / s];
-                for a in 0..3 {
-                    lo[a] = lo[a].min(e[a].floor() as i32);
-                    hi[a] = hi[a].max(e[a].floor() as i32);
-                }
-                scratch.rays.push((e, include_end));
+                let ek = key_of(e);
+                lo = VoxelKey::new(lo.x.min(ek.x), lo.y.min(ek.y), lo.z.min(ek.z));
+                hi = VoxelKey::new(hi.x.max(ek.x), hi.y.max(ek.y), hi.z.max(ek.z));
+                *scratch.t_end.last_mut().expect("pushed above") = t_end as f32;
+                scratch.ends.push((e, include_end));
             }
         }
-        stats.rays_cast = scratch.rays.len();
+        stats.rays_cast = scratch.ends.len();
 
-        // Free space: DDA every ray into the bitset.
-        let dims = [0, 1, 2].map(|a| (hi[a] - lo[a] + 1) as usize);
-        let words = (dims.iter().product::<usize>() + 63) / 64;
-        scratch.bits.clear();
-        scratch.bits.resize(words, 0);
-        let mut free = FreeBits { lo, dims, bits: &mut scratch.bits };
-        for &(e, include_end) in &scratch.rays {
-            for_each_voxel_on_segment(o, e, include_end, |k| free.set(k));
-        }
-
-        // Misses on existing voxels not hit in this frame.
-        scratch.free.clear();
-        let (lo_k, hi_k) = (VoxelKey::new(lo[0], lo[1], lo[2]), VoxelKey::new(hi[0], hi[1], hi[2]));
-        for &packed in self.voxels.keys() {
-            let k = VoxelKey::unpack(packed);
-            let in_box = (lo_k.x..=hi_k.x).contains(&k.x)
-                && (lo_k.y..=hi_k.y).contains(&k.y)
-                && (lo_k.z..=hi_k.z).contains(&k.z);
-            if in_box && free.get(k) && !scratch.hits.contains_key(&packed) {
-                scratch.free.push(packed);
+        // Existing voxels the rays could reach that this frame did not hit.
+        let in_box =
+            |k: &VoxelKey| (lo.x..=hi.x).contains(&k.x) && (lo.y..=hi.y).contains(&k.y) && (lo.z..=hi.z).contains(&k.z);
+        scratch.candidates.clear();
+        let hits = &scratch.hits;
+        scratch
+            .candidates
+            .extend(self.voxels.keys().filter(|p| !hits.contains_key(p)).map(|&p| VoxelKey::unpack(p)).filter(in_box));
+        scratch.missed.clear();
+        if !scratch.ends.is_empty() && !scratch.candidates.is_empty() {
+            let rays = FrameRays {
+                intrinsics: k,
+                t_map_camera: &t,
+                t_end: &scratch.t_end,
+                ends: &scratch.ends,
+                voxel_size: s,
+            };
+            match cfg.clearing {
+                ClearingMethod::Projective => missed_by_projection(&rays, &scratch.candidates, &mut scratch.missed),
+                ClearingMethod::RayWalk => missed_by_walk(
+                    &rays,
+                    (lo, hi),
+                    &scratch.candidates,
+                    (&mut scratch.bits, &mut scratch.block_bits),
+                    &mut scratch.missed,
+                ),
             }
         }
+
         let free_l = super::logit(cfg.sensor.free_threshold) as f32;
-        for &packed in &scratch.free {
-            let key = VoxelKey::unpack(packed);
-            let v = self.voxels.get_mut(&packed).expect("collected from the map above");
+        for &key in &scratch.missed {
+            let packed = key.pack();
+            let v = self.voxels.get_mut(&packed).expect("candidates come from the map");
             v.fuse_occupancy(false, &cfg.sensor);
             v.last_update = frame.stamp;
             stats.voxels_missed += 1;
@@ -192,7 +167,6 @@ impl VoxelMap {
             self.dirty_columns.insert(key.column());
         }
 
-        // Hits.
         for (&packed, h) in &scratch.hits {
             let n = h.count as f32;
             let mean = h.probs.map(|p| p / n);

@@ -7,14 +7,16 @@
 //! exist, and voxels cleared below the free threshold are dropped, so memory
 //! follows the observed surfaces, not the volume.
 
+mod clearing;
 mod integrate;
 mod key;
 mod raycast;
 mod voxel;
 
+pub use clearing::ClearingMethod;
 pub use integrate::IntegrationStats;
 pub use key::{KEY_LIMIT, VoxelKey};
-pub use raycast::for_each_voxel_on_segment;
+pub use raycast::{SegmentWalk, for_each_voxel_on_segment, for_each_voxel_on_segment_in_blocks};
 pub use voxel::{SensorModel, Voxel, logit, sigmoid};
 
 use nalgebra::{Point3, Vector3};
@@ -82,13 +84,22 @@ pub struct VoxelMapConfig {
     pub max_range: f64,
     /// Free-space clearing stops this far from the camera, metres.
     pub max_ray_length: f64,
+    /// How free space along the rays is found (both methods agree).
+    pub clearing: ClearingMethod,
     /// Occupancy, class and traversability update parameters.
     pub sensor: SensorModel,
 }
 
 impl Default for VoxelMapConfig {
     fn default() -> Self {
-        Self { voxel_size: 0.05, min_range: 0.1, max_range: 5.0, max_ray_length: 5.0, sensor: SensorModel::default() }
+        Self {
+            voxel_size: 0.05,
+            min_range: 0.1,
+            max_range: 5.0,
+            max_ray_length: 5.0,
+            clearing: ClearingMethod::default(),
+            sensor: SensorModel::default(),
+        }
     }
 }
 

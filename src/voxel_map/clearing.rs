@@ -1,0 +1,202 @@
+//! Free-space clearing: which existing voxels the rays of one frame pass
+//! through before their end points.
+//!
+//! A miss can only change a voxel that already exists (a missing voxel
+//! cannot be made "more free"), and a voxel hit in the same frame is never
+//! missed by it (occupied wins, as in OctoMap, so grazing rays do not eat
+//! the floor). Two methods give the same set, up to rays that only touch a
+//! voxel's face:
+//!
+//! - [`ClearingMethod::RayWalk`] walks every ray with 3D DDA. It walks over
+//!   blocks of 8³ voxels first and voxel by voxel only inside blocks that
+//!   hold an existing voxel, setting bits in a dense frame-local bitset that
+//!   the existing voxels are then looked up in. Cost ∝ rays × length.
+//! - [`ClearingMethod::Projective`] turns the question round: for each
+//!   existing voxel not hit in this frame, project its box into the image;
+//!   it is missed when the segment from the camera to the end of any pixel's
+//!   ray inside that footprint crosses the box (slab test). Cost ∝ existing
+//!   voxels in view, which is why it is the default.
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+use super::VoxelKey;
+use super::raycast::for_each_voxel_on_segment_in_blocks;
+use crate::camera::PinholeIntrinsics;
+
+/// How a frame finds the voxels its rays clear (both give the same result).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClearingMethod {
+    /// Per existing voxel, test the rays through its image footprint.
+    #[default]
+    Projective,
+    /// Per ray, walk the voxels it crosses (3D DDA, two-level).
+    RayWalk,
+}
+
+/// Edge of a ray-walk block, voxels.
+const BLOCK: i32 = 8;
+
+/// One frame's rays: per pixel, where the ray ends along its direction.
+pub(super) struct FrameRays<'a> {
+    /// Camera intrinsics: pixel `(col, row)` looks along `R · ((col + ½ − cx)/fx, (row + ½ − cy)/fy, 1)`.
+    pub intrinsics: &'a PinholeIntrinsics,
+    /// Camera pose.
+    pub t_map_camera: &'a Isometry3<f64>,
+    /// Per pixel (row-major), the ray's end as depth along the optical axis; NaN for no ray.
+    pub t_end: &'a [f32],
+    /// Per ray, its end in voxel units and whether the end voxel is cleared too
+    /// (only truncated rays: a return's own voxel is a hit).
+    pub ends: &'a [([f64; 3], bool)],
+    /// Voxel size, metres.
+    pub voxel_size: f64,
+}
+
+/// A dense bitset over the key box `lo ..= lo + dims − 1`.
+pub(super) struct BoxBits<'a> {
+    lo: [i32; 3],
+    dims: [usize; 3],
+    bits: &'a mut Vec<u64>,
+}
+
+impl<'a> BoxBits<'a> {
+    /// A cleared bitset over `lo ..= hi`, reusing `bits`.
+    fn new(lo: VoxelKey, hi: VoxelKey, bits: &'a mut Vec<u64>) -> Self {
+        let dims = [(hi.x - lo.x + 1) as usize, (hi.y - lo.y + 1) as usize, (hi.z - lo.z + 1) as usize];
+        bits.clear();
+        bits.resize(dims.iter().product::<usize>().div_ceil(64), 0);
+        Self { lo: [lo.x, lo.y, lo.z], dims, bits }
+    }
+
+    fn index(&self, k: VoxelKey) -> Option<usize> {
+        let d = [k.x - self.lo[0], k.y - self.lo[1], k.z - self.lo[2]];
+        if d.iter().zip(&self.dims).any(|(&v, &n)| v < 0 || v as usize >= n) {
+            return None;
+        }
+        Some((d[0] as usize * self.dims[1] + d[1] as usize) * self.dims[2] + d[2] as usize)
+    }
+
+    fn set(&mut self, k: VoxelKey) {
+        if let Some(i) = self.index(k) {
+            self.bits[i >> 6] |= 1 << (i & 63);
+        }
+    }
+
+    fn get(&self, k: VoxelKey) -> bool {
+        self.index(k).is_some_and(|i| self.bits[i >> 6] & (1 << (i & 63)) != 0)
+    }
+}
+
+fn block_of(k: VoxelKey) -> VoxelKey {
+    VoxelKey::new(k.x.div_euclid(BLOCK), k.y.div_euclid(BLOCK), k.z.div_euclid(BLOCK))
+}
+
+/// Ray walk: the candidates (existing voxels inside `lo ..= hi`, the box
+/// the rays span, not hit this frame) that some ray passes through.
+pub(super) fn missed_by_walk(
+    rays: &FrameRays<'_>,
+    (lo, hi): (VoxelKey, VoxelKey),
+    candidates: &[VoxelKey],
+    (bits, block_bits): (&mut Vec<u64>, &mut Vec<u64>),
+    missed: &mut Vec<VoxelKey>,
+) {
+    let mut blocks = BoxBits::new(block_of(lo), block_of(hi), block_bits);
+    for &k in candidates {
+        blocks.set(block_of(k));
+    }
+    let mut free = BoxBits::new(lo, hi, bits);
+    let o = rays.t_map_camera.translation.vector / rays.voxel_size;
+    for &(e, include_end) in rays.ends {
+        for_each_voxel_on_segment_in_blocks([o.x, o.y, o.z], e, include_end, BLOCK, |b| blocks.get(b), |k| free.set(k));
+    }
+    missed.extend(candidates.iter().copied().filter(|&k| free.get(k)));
+}
+
+/// Projective: the candidates that the segment of some pixel's ray crosses.
+pub(super) fn missed_by_projection(rays: &FrameRays<'_>, candidates: &[VoxelKey], missed: &mut Vec<VoxelKey>) {
+    let k = rays.intrinsics;
+    let t_camera_map = rays.t_map_camera.inverse();
+    let r = rays.t_map_camera.rotation.to_rotation_matrix().into_inner();
+    let o = Point3::from(rays.t_map_camera.translation.vector);
+    let s = rays.voxel_size;
+    let (w, h) = (k.width as i64, k.height as i64);
+    for &key in candidates {
+        let mins = Point3::new(f64::from(key.x) * s, f64::from(key.y) * s, f64::from(key.z) * s);
+        let maxs = mins + nalgebra::Vector3::repeat(s);
+        // Pixel footprint: the box's corners projected (the projection of a
+        // convex box is the hull of its corners).
+        let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        let mut behind = 0;
+        for c in 0..8 {
+            let corner = Point3::new(
+                if c & 1 == 0 { mins.x } else { maxs.x },
+                if c & 2 == 0 { mins.y } else { maxs.y },
+                if c & 4 == 0 { mins.z } else { maxs.z },
+            );
+            let p = t_camera_map * corner;
+            if p.z <= 1e-9 {
+                behind += 1;
+                continue;
+            }
+            let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        }
+        if behind == 8 {
+            continue;
+        }
+        let (c0, r0, c1, r1) = if behind > 0 {
+            // The box reaches behind the image plane, right at the camera: try every pixel.
+            (0, 0, w - 1, h - 1)
+        } else {
+            // Pixel centres at col + ½ inside [u0, u1].
+            (
+                (u0 - 0.5).ceil().max(0.0) as i64,
+                (v0 - 0.5).ceil().max(0.0) as i64,
+                ((u1 - 0.5).floor() as i64).min(w - 1),
+                ((v1 - 0.5).floor() as i64).min(h - 1),
+            )
+        };
+        'pixels: for row in r0..=r1 {
+            for col in c0..=c1 {
+                let t_end = rays.t_end[(row * w + col) as usize];
+                if !t_end.is_finite() {
+                    continue;
+                }
+                let ray_c =
+                    nalgebra::Vector3::new(((col as f64) + 0.5 - k.cx) / k.fx, ((row as f64) + 0.5 - k.cy) / k.fy, 1.0);
+                let d = r * ray_c;
+                if segment_crosses_box(&o, &d, f64::from(t_end), &mins, &maxs) {
+                    missed.push(key);
+                    break 'pixels;
+                }
+            }
+        }
+    }
+}
+
+/// Whether `o + t·d`, `0 ≤ t < t_end`, crosses the box (slab method). The
+/// end is open, so a ray that stops on a face does not clear the voxel
+/// behind it.
+fn segment_crosses_box(
+    o: &Point3<f64>,
+    d: &nalgebra::Vector3<f64>,
+    t_end: f64,
+    mins: &Point3<f64>,
+    maxs: &Point3<f64>,
+) -> bool {
+    let (mut t0, mut t1) = (0.0f64, t_end);
+    for a in 0..3 {
+        if d[a] == 0.0 {
+            if o[a] < mins[a] || o[a] > maxs[a] {
+                return false;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[a];
+        let (ta, tb) = ((mins[a] - o[a]) * inv, (maxs[a] - o[a]) * inv);
+        t0 = t0.max(ta.min(tb));
+        t1 = t1.min(ta.max(tb));
+    }
+    t0 <= t1 && t0 < t_end * (1.0 - 1e-9)
+}
