@@ -47,6 +47,7 @@ pub mod camera;
 pub mod costmap;
 pub mod frame;
 pub mod planner;
+pub mod sim;
 pub mod synthetic;
 pub mod voxel_map;
 

@@ -172,7 +172,29 @@ impl Planner {
 
     /// Plans from `start` to `goal` (map frame, metres).
     pub fn plan(&self, costmap: &Costmap2D, start: (f64, f64), goal: (f64, f64)) -> Result<PlanOutcome, PlanError> {
+        self.plan_with_fixed(costmap, None, start, goal)
+    }
+
+    /// Like [`plan`](Self::plan), but cells that are impassable in `fixed`
+    /// (same geometry: e.g. the surveyed structure, inflated) are never
+    /// entered, not even by the search for blockers, so a blockage is
+    /// explained by what perception added, not by walls known to be there.
+    pub fn plan_with_fixed(
+        &self,
+        costmap: &Costmap2D,
+        fixed: Option<&Costmap2D>,
+        start: (f64, f64),
+        goal: (f64, f64),
+    ) -> Result<PlanOutcome, PlanError> {
         self.config.validate()?;
+        if let Some(f) = fixed
+            && f.geometry() != costmap.geometry()
+        {
+            return Err(PlanError::BadConfig("the fixed grid's geometry differs from the costmap's".into()));
+        }
+        let hard = |i: u32, j: u32| {
+            fixed.is_some_and(|f| f.cost(i, j) >= INSCRIBED_INFLATED_OBSTACLE && f.cost(i, j) != NO_INFORMATION)
+        };
         let g = *costmap.geometry();
         let cell = |which, (x, y): (f64, f64)| {
             if !(x.is_finite() && y.is_finite()) {
@@ -205,6 +227,9 @@ impl Planner {
                     continue;
                 }
                 let (ni, nj) = (ni as u32, nj as u32);
+                if hard(ni, nj) {
+                    continue;
+                }
                 let diagonal = di != 0 && dj != 0;
                 // No cutting corners past impassable cells.
                 if diagonal && (blocked((i64::from(i) + di) as u32, j) || blocked(i, (i64::from(j) + dj) as u32)) {
@@ -226,8 +251,14 @@ impl Planner {
             let (lo, hi) = (dx.min(dy), dx.max(dy));
             STRAIGHT * (hi - lo) + DIAGONAL * lo
         };
-        let (nodes, total) = astar(&pack(s), successors, heuristic, |&n| n == pack(t))
-            .expect("every cell is reachable in the relaxed search");
+        let Some((nodes, total)) = astar(&pack(s), successors, heuristic, |&n| n == pack(t)) else {
+            // Only fixed cells can wall the goal off; nothing perception saw is to blame.
+            return Ok(PlanOutcome::Blocked(Blockage {
+                blocking_cells: Vec::new(),
+                impassable_on_path: Vec::new(),
+                relaxed_path: Vec::new(),
+            }));
+        };
         let cells: Vec<(u32, u32)> = nodes.into_iter().map(unpack).collect();
 
         // The start cell counts too: a robot standing in an obstacle is blocked.
@@ -336,6 +367,33 @@ mod tests {
             panic!("expected a path")
         };
         assert!(p.cells.iter().all(|&(i, j)| m.cost(i, j) == FREE_SPACE), "drove through the plant");
+    }
+
+    #[test]
+    fn fixed_cells_are_never_blamed() {
+        // A thin wall of perceived obstacles and a thicker wall that the
+        // survey says is there: the blockers named are the perceived ones.
+        let mut m = grid(30, 10);
+        let mut fixed = grid(30, 10);
+        for j in 0..10 {
+            m.set_cost(10, j, LETHAL_OBSTACLE);
+            for i in 20..23 {
+                m.set_cost(i, j, LETHAL_OBSTACLE);
+                fixed.set_cost(i, j, LETHAL_OBSTACLE);
+            }
+        }
+        let p = Planner::default();
+        let PlanOutcome::Blocked(b) = p.plan_with_fixed(&m, Some(&fixed), (0.5, 0.5), (1.5, 0.5)).unwrap() else {
+            panic!()
+        };
+        assert!(b.blocking_cells.iter().all(|&(i, _)| i == 10), "{:?}", b.blocking_cells);
+        // Walled in by fixed cells only: blocked, with nobody to blame.
+        let PlanOutcome::Blocked(b) = p.plan_with_fixed(&m, Some(&fixed), (0.5, 0.5), (2.8, 0.5)).unwrap() else {
+            panic!()
+        };
+        assert!(b.blocking_cells.is_empty());
+        let other = grid(5, 5);
+        assert!(p.plan_with_fixed(&m, Some(&other), (0.5, 0.5), (1.5, 0.5)).is_err());
     }
 
     #[test]

@@ -159,7 +159,7 @@ pub fn load_map_server(yaml_path: &Path) -> Result<OccupancyGridData, MapIoError
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, so
 /// a crash never leaves a half-written file where a good one was.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), std::io::Error> {
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), std::io::Error> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(format!(".tmp{}", std::process::id()));
     let tmp = PathBuf::from(tmp);

@@ -1,7 +1,8 @@
 //! The plant-aware layer: voxel columns flattened into costs.
 //!
-//! Each cell looks at the occupied voxels of the columns it overlaps,
-//! between `min_observed_z` and `robot_height`:
+//! Each cell looks at the occupied voxels (with at least `min_hits` depth
+//! returns) of the columns it overlaps, between `min_observed_z` and
+//! `robot_height`:
 //! - nothing observed → [`NO_INFORMATION`];
 //! - voxels only below `ground_clearance`, or ground-class voxels → [`FREE_SPACE`];
 //! - in the band `[ground_clearance, robot_height]`, a plant whose fused
@@ -31,6 +32,10 @@ pub struct PlantLayerConfig {
     pub passable_cost: u8,
     /// Fused traversability at or above which a plant voxel is passable.
     pub traversable_threshold: f64,
+    /// A voxel counts once at least this many depth returns fell in it, so
+    /// a single stray return (a flying pixel, a noisy depth) cannot close
+    /// an aisle. Real surfaces collect several returns per frame.
+    pub min_hits: u32,
 }
 
 impl Default for PlantLayerConfig {
@@ -41,6 +46,7 @@ impl Default for PlantLayerConfig {
             min_observed_z: -0.25,
             passable_cost: 50,
             traversable_threshold: 0.5,
+            min_hits: 2,
         }
     }
 }
@@ -103,7 +109,7 @@ impl PlantLayer {
             for y in ky.0..=ky.1 {
                 for z in kz.0..=kz.1 {
                     let Some(v) = map.get(VoxelKey::new(x, y, z)) else { continue };
-                    if v.occupancy() <= occupied {
+                    if v.occupancy() <= occupied || v.hits < self.config.min_hits {
                         continue;
                     }
                     let zc = (f64::from(z) + 0.5) * s;

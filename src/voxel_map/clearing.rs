@@ -113,9 +113,32 @@ pub(super) fn missed_by_walk(
     missed.extend(candidates.iter().copied().filter(|&k| free.get(k)));
 }
 
+/// Edge of the tiles over which the deepest ray end is kept, pixels.
+const TILE: i64 = 8;
+
 /// Projective: the candidates that the segment of some pixel's ray crosses.
-pub(super) fn missed_by_projection(rays: &FrameRays<'_>, candidates: &[VoxelKey], missed: &mut Vec<VoxelKey>) {
+///
+/// A ray's parameter is its camera-frame depth, so a ray that ends at depth
+/// `t_end` cannot reach a box whose nearest corner lies deeper. The deepest
+/// ray end per 8 × 8 tile rejects most occluded voxels before any pixel is
+/// looked at.
+pub(super) fn missed_by_projection(
+    rays: &FrameRays<'_>,
+    candidates: &[VoxelKey],
+    tile_max: &mut Vec<f32>,
+    missed: &mut Vec<VoxelKey>,
+) {
     let k = rays.intrinsics;
+    let (tw, th) = ((k.width as i64 + TILE - 1) / TILE, (k.height as i64 + TILE - 1) / TILE);
+    tile_max.clear();
+    tile_max.resize((tw * th) as usize, f32::NEG_INFINITY);
+    for (i, &t) in rays.t_end.iter().enumerate() {
+        if t.is_finite() {
+            let (col, row) = (i as i64 % k.width as i64, i as i64 / k.width as i64);
+            let tile = &mut tile_max[((row / TILE) * tw + col / TILE) as usize];
+            *tile = tile.max(t);
+        }
+    }
     let t_camera_map = rays.t_map_camera.inverse();
     let r = rays.t_map_camera.rotation.to_rotation_matrix().into_inner();
     let o = Point3::from(rays.t_map_camera.translation.vector);
@@ -128,6 +151,7 @@ pub(super) fn missed_by_projection(rays: &FrameRays<'_>, candidates: &[VoxelKey]
         // convex box is the hull of its corners).
         let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut behind = 0;
+        let mut z_min = f64::INFINITY;
         for c in 0..8 {
             let corner = Point3::new(
                 if c & 1 == 0 { mins.x } else { maxs.x },
@@ -135,6 +159,7 @@ pub(super) fn missed_by_projection(rays: &FrameRays<'_>, candidates: &[VoxelKey]
                 if c & 4 == 0 { mins.z } else { maxs.z },
             );
             let p = t_camera_map * corner;
+            z_min = z_min.min(p.z);
             if p.z <= 1e-9 {
                 behind += 1;
                 continue;
@@ -157,10 +182,20 @@ pub(super) fn missed_by_projection(rays: &FrameRays<'_>, candidates: &[VoxelKey]
                 ((v1 - 0.5).floor() as i64).min(h - 1),
             )
         };
+        if c0 > c1 || r0 > r1 {
+            continue;
+        }
+        let deepest = (r0 / TILE..=r1 / TILE)
+            .flat_map(|tr| (c0 / TILE..=c1 / TILE).map(move |tc| (tr, tc)))
+            .map(|(tr, tc)| tile_max[(tr * tw + tc) as usize])
+            .fold(f32::NEG_INFINITY, f32::max);
+        if f64::from(deepest) <= z_min {
+            continue;
+        }
         'pixels: for row in r0..=r1 {
             for col in c0..=c1 {
                 let t_end = rays.t_end[(row * w + col) as usize];
-                if !t_end.is_finite() {
+                if t_end.is_nan() || f64::from(t_end) <= z_min {
                     continue;
                 }
                 let ray_c =

@@ -46,6 +46,60 @@ pub(super) struct Scratch {
     missed: Vec<VoxelKey>,
     bits: Vec<u64>,
     block_bits: Vec<u64>,
+    edges: Vec<bool>,
+    tile_max: Vec<f32>,
+}
+
+/// Marks in `out` the pixels within `margin` (Chebyshev) of a depth edge:
+/// two valid 4-neighbours whose inverse depths differ by more than
+/// `threshold` (1/m). Inverse depth, because on a plane it is affine in the
+/// pixel coordinates: a floor seen at a grazing angle changes smoothly in
+/// it (about 0.01 m⁻¹ a pixel at 320 × 240) where depth itself jumps.
+fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, margin: u32, out: &mut Vec<bool>) {
+    let (w, h) = (depth.width() as usize, depth.height() as usize);
+    out.clear();
+    out.resize(w * h, false);
+    if threshold <= 0.0 {
+        return;
+    }
+    let d = depth.data();
+    let valid = |i: usize| crate::camera::is_valid_depth(d[i]);
+    let jump = |a: usize, b: usize| valid(a) && valid(b) && f64::from((1.0 / d[a] - 1.0 / d[b]).abs()) > threshold;
+    let mut edge = vec![false; w * h];
+    for r in 0..h {
+        for c in 0..w {
+            let i = r * w + c;
+            if c + 1 < w && jump(i, i + 1) {
+                edge[i] = true;
+                edge[i + 1] = true;
+            }
+            if r + 1 < h && jump(i, i + w) {
+                edge[i] = true;
+                edge[i + w] = true;
+            }
+        }
+    }
+    // Dilate by `margin`: rows, then columns (a square neighbourhood).
+    let m = margin as usize;
+    let mut rows = vec![false; w * h];
+    for r in 0..h {
+        for c in 0..w {
+            if edge[r * w + c] {
+                for cc in c.saturating_sub(m)..=(c + m).min(w - 1) {
+                    rows[r * w + cc] = true;
+                }
+            }
+        }
+    }
+    for r in 0..h {
+        for c in 0..w {
+            if rows[r * w + c] {
+                for rr in r.saturating_sub(m)..=(r + m).min(h - 1) {
+                    out[rr * w + c] = true;
+                }
+            }
+        }
+    }
 }
 
 impl VoxelMap {
@@ -80,9 +134,13 @@ impl VoxelMap {
         let (mut lo, mut hi) = (key_of(o), key_of(o));
 
         let k = &frame.intrinsics;
+        depth_edges(&frame.depth, cfg.depth_edge_threshold, cfg.depth_edge_margin, &mut scratch.edges);
         for row in 0..k.height {
             for col in 0..k.width {
                 scratch.t_end.push(f32::NAN);
+                if scratch.edges[(row * k.width + col) as usize] {
+                    continue;
+                }
                 let Some(z) = frame.depth.get(col, row) else { continue };
                 let p_c = k.back_project_pixel(col, row, z);
                 let range = p_c.coords.norm();
@@ -142,7 +200,9 @@ impl VoxelMap {
                 voxel_size: s,
             };
             match cfg.clearing {
-                ClearingMethod::Projective => missed_by_projection(&rays, &scratch.candidates, &mut scratch.missed),
+                ClearingMethod::Projective => {
+                    missed_by_projection(&rays, &scratch.candidates, &mut scratch.tile_max, &mut scratch.missed)
+                }
                 ClearingMethod::RayWalk => missed_by_walk(
                     &rays,
                     (lo, hi),

@@ -84,6 +84,14 @@ pub struct VoxelMapConfig {
     pub max_range: f64,
     /// Free-space clearing stops this far from the camera, metres.
     pub max_ray_length: f64,
+    /// Depth edges: neighbouring pixels whose inverse depths differ by more
+    /// than this (1/m) are edge pixels (0 disables). 0.03 catches 2 m
+    /// against 2.13 m, and not a floor at a grazing angle.
+    pub depth_edge_threshold: f64,
+    /// Pixels within this many pixels of an edge pixel are not fused at all:
+    /// flying pixels and the worst of the colour–depth registration error
+    /// live there, and they paint plant labels onto pots and back.
+    pub depth_edge_margin: u32,
     /// How free space along the rays is found (both methods agree).
     pub clearing: ClearingMethod,
     /// Occupancy, class and traversability update parameters.
@@ -97,6 +105,8 @@ impl Default for VoxelMapConfig {
             min_range: 0.1,
             max_range: 5.0,
             max_ray_length: 5.0,
+            depth_edge_threshold: 0.03,
+            depth_edge_margin: 3,
             clearing: ClearingMethod::default(),
             sensor: SensorModel::default(),
         }
@@ -113,6 +123,12 @@ impl VoxelMapConfig {
         if !(lo.is_finite() && hi.is_finite() && ray.is_finite() && lo >= 0.0 && lo < hi && ray > 0.0) {
             return Err(VoxelMapError::BadRange(format!(
                 "need 0 <= min_range ({lo}) < max_range ({hi}) and max_ray_length ({ray}) > 0, all finite"
+            )));
+        }
+        if !(self.depth_edge_threshold.is_finite() && self.depth_edge_threshold >= 0.0) || self.depth_edge_margin > 64 {
+            return Err(VoxelMapError::BadRange(format!(
+                "depth_edge_threshold ({}) must be finite and >= 0, depth_edge_margin ({}) at most 64",
+                self.depth_edge_threshold, self.depth_edge_margin
             )));
         }
         self.sensor.validate().map_err(VoxelMapError::BadSensorModel)?;

@@ -1,0 +1,55 @@
+//! A deterministic greenhouse simulator: worlds of labelled primitives, an
+//! RGB-D camera with realistic sensor noise, a differential-drive robot
+//! that can really get stuck, a person who touches plants, scenario files
+//! and a runner that drives the whole pipeline through them.
+//!
+//! Everything is deterministic by seed: the same scenario gives the same
+//! frames, the same map and the same report.
+
+pub mod appearance;
+pub mod dataset;
+pub mod oracle;
+pub mod person;
+pub mod render;
+pub mod robot;
+pub mod runner;
+pub mod scenario;
+pub mod world;
+
+use std::path::PathBuf;
+
+pub use appearance::{Appearance, Variety};
+pub use render::{CameraRig, Lighting, RenderedFrame, Renderer, SensorNoise};
+pub use world::{GroundKind, ObjectSpec, Primitive, RowSpec, World, WorldSpec};
+
+/// What went wrong loading or running a simulation.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A file could not be read.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        message: String,
+    },
+    /// A file is not valid TOML for its type (the message names the field).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("{field}: {message}")]
+    Invalid {
+        /// The field, as a path (`robot.goal`, `rows[2].spacing`).
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The pipeline refused a frame or a setting.
+    #[error("pipeline: {0}")]
+    Pipeline(String),
+}

@@ -1,0 +1,176 @@
+//! A person who walks to plant parts and touches them with the right hand,
+//! and what a pose detector would report of it: the hand's pixel, with
+//! noise and a confidence, or nothing when it is hidden or out of view.
+
+use nalgebra::{Point3, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use super::world::person_shapes;
+use super::{CameraRig, Primitive, SimError, World};
+
+/// The person's behaviour in a scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersonSpec {
+    /// Where they stand at the start `[x, y]`, metres.
+    pub start: [f64; 2],
+    /// The plant parts they touch, in order `[x, y, z]`, metres.
+    #[serde(default)]
+    pub touch: Vec<[f64; 3]>,
+    /// Walking speed, m/s.
+    #[serde(default = "default_speed")]
+    pub speed: f64,
+    /// Seconds the hand stays on each touched part.
+    #[serde(default = "default_dwell")]
+    pub dwell: f64,
+    /// Only start walking once the robot reports it is stuck.
+    #[serde(default = "yes")]
+    pub wait_for_stuck: bool,
+    /// Pixel noise σ of the detected hand keypoint.
+    #[serde(default = "default_pixel_noise")]
+    pub keypoint_noise_px: f64,
+}
+
+fn default_speed() -> f64 {
+    0.8
+}
+fn default_dwell() -> f64 {
+    1.5
+}
+fn yes() -> bool {
+    true
+}
+fn default_pixel_noise() -> f64 {
+    2.0
+}
+
+/// What a pose detector reports about the right hand.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandKeypoint {
+    /// Column, pixels (continuous).
+    pub u: f64,
+    /// Row, pixels.
+    pub v: f64,
+    /// Detector confidence, 0..1.
+    pub confidence: f64,
+}
+
+/// The person's state.
+#[derive(Debug, Clone)]
+pub struct Person {
+    spec: PersonSpec,
+    position: Point3<f64>,
+    next_touch: usize,
+    dwell_left: f64,
+    active: bool,
+}
+
+impl Person {
+    /// A person at the start of a scenario.
+    pub fn new(spec: PersonSpec) -> Result<Self, SimError> {
+        if !(spec.speed.is_finite() && spec.speed > 0.0) {
+            return Err(SimError::Invalid {
+                field: "person.speed".into(),
+                message: format!("{} must be positive", spec.speed),
+            });
+        }
+        if !(spec.keypoint_noise_px.is_finite() && spec.keypoint_noise_px >= 0.0) {
+            return Err(SimError::Invalid { field: "person.keypoint_noise_px".into(), message: "must be >= 0".into() });
+        }
+        let active = !spec.wait_for_stuck;
+        Ok(Self {
+            position: Point3::new(spec.start[0], spec.start[1], 0.0),
+            spec,
+            next_touch: 0,
+            dwell_left: 0.0,
+            active,
+        })
+    }
+
+    /// Starts the walk (when the robot asks for help).
+    pub fn call(&mut self) {
+        self.active = true;
+    }
+
+    /// The part being touched now, if the hand is on it.
+    pub fn touching(&self) -> Option<Point3<f64>> {
+        let t = self.spec.touch.get(self.next_touch)?;
+        (self.dwell_left > 0.0).then(|| Point3::from(*t))
+    }
+
+    /// Whether every touch is done.
+    pub fn done(&self) -> bool {
+        self.next_touch >= self.spec.touch.len()
+    }
+
+    /// Where the person stands.
+    pub fn position(&self) -> Point3<f64> {
+        self.position
+    }
+
+    /// Advances `dt` seconds: walk to within arm's reach of the next part
+    /// (standing 0.45 m from it), touch it for `dwell` seconds, go on.
+    pub fn step(&mut self, dt: f64) {
+        if !self.active || self.done() {
+            return;
+        }
+        if self.dwell_left > 0.0 {
+            self.dwell_left -= dt;
+            if self.dwell_left <= 0.0 {
+                self.dwell_left = 0.0;
+                self.next_touch += 1;
+            }
+            return;
+        }
+        let target = Point3::from(self.spec.touch[self.next_touch]);
+        let flat = Vector3::new(target.x - self.position.x, target.y - self.position.y, 0.0);
+        let dist = flat.norm();
+        let reach = 0.45;
+        if dist <= reach + 1e-6 {
+            self.dwell_left = self.spec.dwell;
+            return;
+        }
+        let stepped = (self.spec.speed * dt).min(dist - reach);
+        self.position += flat / dist * stepped;
+    }
+
+    /// The person's body, with the right hand on the part being touched.
+    pub fn shapes(&self) -> Vec<Primitive> {
+        let mut v = Vec::new();
+        person_shapes(self.position, self.touching().or_else(|| self.hand_at_rest()), &mut v);
+        v
+    }
+
+    fn hand_at_rest(&self) -> Option<Point3<f64>> {
+        None
+    }
+
+    /// The right hand's position.
+    pub fn hand(&self) -> Point3<f64> {
+        self.touching().unwrap_or(Point3::new(self.position.x + 0.05, self.position.y - 0.25, 0.85))
+    }
+
+    /// What a pose detector sees of the right hand in this camera: its
+    /// pixel with Gaussian noise and a confidence, or `None` when the hand
+    /// is out of view or hidden behind something (`world` must hold the
+    /// person's own shapes, which do not hide the hand).
+    pub fn detect_hand(&self, world: &World, rig: &CameraRig, index: u64) -> Option<HandKeypoint> {
+        let hand = self.hand();
+        let p_c = rig.t_map_camera.inverse() * hand;
+        let (u, v) = rig.intrinsics.project(&p_c)?;
+        let cam = Point3::from(rig.t_map_camera.translation.vector);
+        // The hand ball has radius 0.045: a hit within that of its centre is the hand.
+        if !world.visible(&cam, &hand, 0.06) {
+            return None;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(0x4a4d ^ index);
+        let noise = Normal::new(0.0, self.spec.keypoint_noise_px.max(1e-9)).expect("finite");
+        let (du, dv) = (noise.sample(&mut rng), noise.sample(&mut rng));
+        // Farther hands are smaller and less certain.
+        let confidence = (0.95 - 0.05 * p_c.z).clamp(0.3, 0.95);
+        Some(HandKeypoint { u: u + du, v: v + dv, confidence })
+    }
+}

@@ -1,0 +1,563 @@
+//! Runs a scenario through the whole pipeline: render → scene model →
+//! voxel map → costmap → planner → controller → robot, with stuck
+//! detection, the person's touches, per-stage timings and a report.
+//!
+//! Online refinement (the touch turning into a new head row) arrives with
+//! the refinement module; until then the runner detects and reports the
+//! stuck moment, lets the person touch, and records the hand keypoints a
+//! refinement would use.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::Point3;
+
+use super::person::Person;
+use super::render::{CameraRig, RenderedFrame, Renderer};
+use super::robot::{Robot, follow};
+use super::scenario::{ModelSpec, Scenario};
+use super::{SimError, World};
+use crate::camera::PinholeIntrinsics;
+use crate::costmap::{
+    Costmap2D, CostmapGeometry, FREE_SPACE, INSCRIBED_INFLATED_OBSTACLE, InflationConfig, InflationLayer,
+    LETHAL_OBSTACLE, LayeredCostmap, NO_INFORMATION, PlantLayer, StaticLayer,
+};
+use crate::frame::Frame;
+use crate::planner::{PlanOutcome, Planner, PlannerConfig};
+use crate::voxel_map::{VoxelMap, VoxelMapConfig};
+
+/// Why the robot is stuck.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StuckReason {
+    /// The planner finds no path to the goal.
+    NoPath,
+    /// Motion is commanded but the robot makes no progress.
+    NoProgress,
+}
+
+/// One stuck moment and what blocks the way.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StuckEvent {
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// The trigger.
+    pub reason: StuckReason,
+    /// Costmap cells that block the way.
+    pub blocking_cells: Vec<(u32, u32)>,
+    /// Their centres `[x, y]`, metres.
+    pub blocking_points: Vec<[f64; 2]>,
+    /// Occupied voxels in the blocking cells' columns.
+    pub blocking_voxels: usize,
+}
+
+/// Median time per stage, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StageTimings {
+    /// Rendering one RGB-D frame.
+    pub render_ms: f64,
+    /// The scene model.
+    pub model_ms: f64,
+    /// Fusing into the voxel map.
+    pub fuse_ms: f64,
+    /// Updating the costmap.
+    pub costmap_ms: f64,
+    /// Planning.
+    pub plan_ms: f64,
+}
+
+/// What happened in a run.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// The scenario's name.
+    pub name: String,
+    /// Simulation steps taken.
+    pub steps: usize,
+    /// Simulated seconds.
+    pub sim_time: f64,
+    /// Whether the robot reached the goal.
+    pub goal_reached: bool,
+    /// Distance to the goal at the end, metres.
+    pub final_distance: f64,
+    /// Whether the very first plan found a path.
+    pub path_at_start: bool,
+    /// Whether the way was blocked (no path) before any refinement.
+    pub blocked_before_refinement: bool,
+    /// Whether a path was available at the end.
+    pub path_at_end: bool,
+    /// Stuck moments.
+    pub stuck_events: Vec<StuckEvent>,
+    /// Refinements applied (none until the refinement module lands).
+    pub refinements: usize,
+    /// Frames in which the person's hand was detected while touching.
+    pub touch_keypoints: usize,
+    /// `stay_lethal` points that a planned path crossed.
+    pub planned_through: Vec<[f64; 2]>,
+    /// `stay_lethal` points and whether their cell was lethal at the end.
+    pub stay_lethal: Vec<([f64; 2], bool)>,
+    /// Median stage timings.
+    pub timings: StageTimings,
+    /// Files written.
+    pub outputs: Vec<PathBuf>,
+}
+
+impl Report {
+    /// The expectations this run broke, one line each (empty: all held).
+    /// `goal_reached` is not judged where the way was blocked and no
+    /// refinement could run: that needs the online refinement.
+    pub fn failures(&self, scenario: &Scenario) -> Vec<String> {
+        let e = &scenario.spec.expect;
+        let mut f = Vec::new();
+        if let Some(b) = e.blocked_before_refinement
+            && b != self.blocked_before_refinement
+        {
+            f.push(format!("blocked before refinement: expected {b}, got {}", self.blocked_before_refinement));
+        }
+        let needs_refinement = self.blocked_before_refinement && e.goal_reached == Some(true) && self.refinements == 0;
+        if let Some(g) = e.goal_reached
+            && g != self.goal_reached
+            && !needs_refinement
+        {
+            f.push(format!("goal reached: expected {g}, got {}", self.goal_reached));
+        }
+        for p in &self.planned_through {
+            f.push(format!("a planned path crossed {p:?}, which must stay lethal"));
+        }
+        for (p, ok) in &self.stay_lethal {
+            if !ok {
+                f.push(format!("cell at {p:?} is not lethal at the end"));
+            }
+        }
+        f
+    }
+}
+
+impl std::fmt::Display for Report {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "scenario {}: {} steps, {:.1} s simulated", self.name, self.steps, self.sim_time)?;
+        writeln!(
+            f,
+            "  path at start: {}, blocked before refinement: {}, path at end: {}",
+            self.path_at_start, self.blocked_before_refinement, self.path_at_end
+        )?;
+        writeln!(f, "  goal reached: {} (final distance {:.2} m)", self.goal_reached, self.final_distance)?;
+        for s in &self.stuck_events {
+            writeln!(
+                f,
+                "  stuck at {:.1} s ({:?}): {} blocking cells, {} voxels, e.g. {:?}",
+                s.time,
+                s.reason,
+                s.blocking_cells.len(),
+                s.blocking_voxels,
+                s.blocking_points.iter().take(3).map(|p| format!("({:.2}, {:.2})", p[0], p[1])).collect::<Vec<_>>()
+            )?;
+        }
+        writeln!(f, "  refinements: {} (online refinement is not in this build yet)", self.refinements)?;
+        writeln!(f, "  frames with the touching hand detected: {}", self.touch_keypoints)?;
+        for (p, ok) in &self.stay_lethal {
+            writeln!(
+                f,
+                "  must stay lethal ({:.2}, {:.2}): {}",
+                p[0],
+                p[1],
+                if *ok { "lethal" } else { "NOT lethal" }
+            )?;
+        }
+        let t = &self.timings;
+        writeln!(
+            f,
+            "  median ms per step: render {:.1}, model {:.1}, fuse {:.1}, costmap {:.2}, plan {:.2}",
+            t.render_ms, t.model_ms, t.fuse_ms, t.costmap_ms, t.plan_ms
+        )?;
+        for o in &self.outputs {
+            writeln!(f, "  wrote {}", o.display())?;
+        }
+        Ok(())
+    }
+}
+
+/// How to run.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Folder for the PNGs; none written when `None`.
+    pub output_dir: Option<PathBuf>,
+    /// Stop after this many steps (tests).
+    pub max_steps: Option<usize>,
+    /// Print the robot's state every step to stderr.
+    pub trace: bool,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Seconds without 0.1 m of progress (while driving) that count as stuck.
+const NO_PROGRESS_SECONDS: f64 = 4.0;
+
+/// Runs a loaded scenario.
+pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError> {
+    let s = &scenario.spec;
+    let world = scenario.world.build()?;
+    let ModelSpec::Oracle(oracle) = &s.model;
+    let k = PinholeIntrinsics::from_fov(s.camera.hfov_deg.to_radians(), s.camera.width, s.camera.height)
+        .map_err(|e| SimError::Invalid { field: "camera".into(), message: e.to_string() })?;
+    let renderer = Renderer { noise: s.noise, lighting: s.lighting, seed: s.seed };
+    let mut robot = Robot::new(s.robot.body, s.robot.start);
+    let mut person = s.person.clone().map(Person::new).transpose()?;
+
+    let pipeline = |e: &dyn std::fmt::Display| SimError::Pipeline(e.to_string());
+    let c = &s.costmap;
+    let mut map =
+        VoxelMap::new(VoxelMapConfig { voxel_size: c.resolution, ..Default::default() }).map_err(|e| pipeline(&e))?;
+    let cells = |m: f64| (m / c.resolution).round() as u32;
+    let geometry = CostmapGeometry::new(c.origin[0], c.origin[1], c.resolution, cells(c.size[0]), cells(c.size[1]))
+        .map_err(|e| pipeline(&e))?;
+    let mut costmap = LayeredCostmap::new(geometry);
+    let structure = c.known_structure.then(|| {
+        let band = &c.plant_layer;
+        world.fixed_structure_map(&geometry, band.ground_clearance, band.robot_height)
+    });
+    if let Some(grid) = &structure {
+        costmap.add_layer(StaticLayer::new(grid.clone()));
+    }
+    // The planner treats the robot as a point on the inflated map, so the
+    // "inscribed" radius it must keep is the box's circumscribed one: with
+    // the true inscribed radius its corners clip pots when it turns.
+    let radius = s.robot.body.circumscribed_radius();
+    let inflation = InflationConfig {
+        inscribed_radius: radius,
+        inflation_radius: c.inflation_radius.max(radius + c.resolution),
+        cost_scaling_factor: c.cost_scaling_factor,
+        inflate_unknown: false,
+    };
+    costmap.add_layer(PlantLayer::try_new(c.plant_layer).map_err(|e| pipeline(&e))?);
+    costmap.add_layer(InflationLayer::try_new(inflation).map_err(|e| pipeline(&e))?);
+    // The surveyed structure alone, inflated: what the blocker search may not blame.
+    let fixed = structure.map(|grid| {
+        let mut f = LayeredCostmap::new(geometry);
+        f.add_layer(StaticLayer::new(grid)).add_layer(InflationLayer::new(inflation));
+        f.update_without_map();
+        f.master().clone()
+    });
+    let planner =
+        Planner::try_new(PlannerConfig { inscribed_radius: inflation.inscribed_radius, ..Default::default() })
+            .map_err(|e| pipeline(&e))?;
+
+    let goal = (s.robot.goal[0], s.robot.goal[1]);
+    let mut report = Report {
+        name: s.name.clone(),
+        steps: 0,
+        sim_time: 0.0,
+        goal_reached: false,
+        final_distance: f64::INFINITY,
+        path_at_start: false,
+        blocked_before_refinement: false,
+        path_at_end: false,
+        stuck_events: Vec::new(),
+        refinements: 0,
+        touch_keypoints: 0,
+        planned_through: Vec::new(),
+        stay_lethal: Vec::new(),
+        timings: StageTimings::default(),
+        outputs: Vec::new(),
+    };
+    let mut times: [Vec<f64>; 5] = Default::default();
+    let mut last_path: Vec<(f64, f64)> = Vec::new();
+    let mut stuck_frame: Option<RenderedFrame> = None;
+    let mut first_costmap: Option<(Costmap2D, Vec<(f64, f64)>)> = None;
+    // Progress is the planned distance to go shrinking; detours known in
+    // advance are progress too.
+    let (mut best_remaining, mut best_time) = (f64::INFINITY, 0.0);
+    let mut remaining = f64::INFINITY;
+    let mut stuck = false;
+    let max_steps = options.max_steps.unwrap_or(usize::MAX).min((s.time_limit / s.dt).ceil() as usize);
+
+    for step in 0..max_steps {
+        let t = step as f64 * s.dt;
+        report.steps = step + 1;
+        report.sim_time = t;
+        let distance = (robot.x - goal.0).hypot(robot.y - goal.1);
+        report.final_distance = distance;
+        if distance <= s.robot.goal_tolerance {
+            report.goal_reached = true;
+            break;
+        }
+        // The world as it is now, with the person where they are.
+        let with_person = person.as_ref().map(|p| world.with_extra(&p.shapes())).transpose()?;
+        let world_now: &World = with_person.as_ref().unwrap_or(&world);
+        let rig = CameraRig { intrinsics: k, t_map_camera: robot.t_map_camera() };
+        let clock = Instant::now();
+        let rendered = renderer.render(world_now, &rig, step as u64);
+        times[0].push(clock.elapsed().as_secs_f64() * 1e3);
+        if step == 0 && rendered.valid_depth_fraction() < 0.01 {
+            return Err(SimError::Invalid {
+                field: "robot.body.camera_pitch_deg".into(),
+                message: "the camera looks at nothing: under 1% of its pixels have depth".into(),
+            });
+        }
+        let clock = Instant::now();
+        let semantics = oracle.predict(&rendered, step as u64).map_err(|e| pipeline(&e))?;
+        times[1].push(clock.elapsed().as_secs_f64() * 1e3);
+        let frame =
+            Frame { depth: rendered.depth.clone(), intrinsics: k, t_map_camera: rig.t_map_camera, semantics, stamp: t };
+        let clock = Instant::now();
+        map.integrate(&frame).map_err(|e| pipeline(&e))?;
+        times[2].push(clock.elapsed().as_secs_f64() * 1e3);
+        let clock = Instant::now();
+        costmap.update(&mut map);
+        times[3].push(clock.elapsed().as_secs_f64() * 1e3);
+
+        if let Some(p) = &person
+            && p.touching().is_some()
+            && p.detect_hand(world_now, &rig, step as u64).is_some()
+        {
+            report.touch_keypoints += 1;
+        }
+
+        let clock = Instant::now();
+        let outcome = planner
+            .plan_with_fixed(costmap.master(), fixed.as_ref(), (robot.x, robot.y), goal)
+            .map_err(|e| pipeline(&e))?;
+        times[4].push(clock.elapsed().as_secs_f64() * 1e3);
+        if step == 0 {
+            report.path_at_start = outcome.is_path();
+        }
+        let (v, omega) = match &outcome {
+            PlanOutcome::Path(path) => {
+                for p in &scenario.spec.expect.stay_lethal {
+                    let crosses = path.waypoints.iter().any(|w| (w.0 - p[0]).hypot(w.1 - p[1]) < 0.1);
+                    if crosses && !report.planned_through.contains(p) {
+                        report.planned_through.push(*p);
+                    }
+                }
+                last_path = path.waypoints.clone();
+                remaining = path.length;
+                if first_costmap.is_none() {
+                    first_costmap = Some((costmap.master().clone(), last_path.clone()));
+                }
+                if stuck && report.stuck_events.last().is_some_and(|e| e.reason == StuckReason::NoPath) {
+                    stuck = false;
+                }
+                follow(&robot, &path.waypoints, 0.4)
+            }
+            PlanOutcome::Blocked(b) => {
+                if report.refinements == 0 {
+                    report.blocked_before_refinement = true;
+                }
+                if !stuck {
+                    stuck = true;
+                    report.stuck_events.push(stuck_event(
+                        t,
+                        StuckReason::NoPath,
+                        &b.blocking_cells,
+                        costmap.master(),
+                        &map,
+                    ));
+                    stuck_frame.get_or_insert_with(|| rendered.clone());
+                    if first_costmap.is_none() {
+                        first_costmap = Some((costmap.master().clone(), Vec::new()));
+                    }
+                    if let Some(p) = &mut person {
+                        p.call();
+                    }
+                }
+                (0.0, 0.0)
+            }
+        };
+        let moved = robot.drive(world_now, v, omega, s.dt);
+        if options.trace {
+            eprintln!(
+                "t {t:5.1}  robot ({:.2}, {:.2}, {:4.0} deg)  cmd ({v:.2}, {omega:.2})  moved {moved:.3}  plan {}",
+                robot.x,
+                robot.y,
+                robot.yaw.to_degrees(),
+                match &outcome {
+                    PlanOutcome::Path(p) => format!("{:.2} m", p.length),
+                    PlanOutcome::Blocked(b) => format!("blocked by {} cells", b.blocking_cells.len()),
+                }
+            );
+        }
+        if let Some(p) = &mut person {
+            p.step(s.dt);
+        }
+
+        // No progress while driving.
+        if remaining < best_remaining - 0.1 {
+            (best_remaining, best_time) = (remaining, t);
+        }
+        if v > 0.05 && !stuck && t - best_time > NO_PROGRESS_SECONDS {
+            stuck = true;
+            best_time = t;
+            let cells = cells_in_front(&robot, costmap.master());
+            report.stuck_events.push(stuck_event(t, StuckReason::NoProgress, &cells, costmap.master(), &map));
+            stuck_frame.get_or_insert_with(|| rendered.clone());
+            if let Some(p) = &mut person {
+                p.call();
+            }
+        }
+        // Without refinement a stuck robot waits only while someone still touches plants.
+        if stuck && person.as_ref().is_none_or(|p| p.done()) && report.refinements == 0 {
+            break;
+        }
+    }
+    report.path_at_end = planner.plan(costmap.master(), (robot.x, robot.y), goal).map(|o| o.is_path()).unwrap_or(false);
+    report.stay_lethal = s
+        .expect
+        .stay_lethal
+        .iter()
+        .map(|p| (*p, costmap.master().cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE)))
+        .collect();
+    report.timings = StageTimings {
+        render_ms: median(std::mem::take(&mut times[0])),
+        model_ms: median(std::mem::take(&mut times[1])),
+        fuse_ms: median(std::mem::take(&mut times[2])),
+        costmap_ms: median(std::mem::take(&mut times[3])),
+        plan_ms: median(std::mem::take(&mut times[4])),
+    };
+    if let Some(dir) = &options.output_dir {
+        std::fs::create_dir_all(dir).map_err(|e| SimError::Io { path: dir.clone(), message: e.to_string() })?;
+        let robot_at = [robot.x, robot.y];
+        if let Some((m, path)) = &first_costmap {
+            report.outputs.push(write_costmap_png(
+                &dir.join(format!("{}_costmap_before.png", s.name)),
+                m,
+                path,
+                robot_at,
+            )?);
+        }
+        report.outputs.push(write_costmap_png(
+            &dir.join(format!("{}_costmap_after.png", s.name)),
+            costmap.master(),
+            &last_path,
+            robot_at,
+        )?);
+        if let Some(frame) = &stuck_frame {
+            report.outputs.push(write_rgb_png(&dir.join(format!("{}_stuck_rgb.png", s.name)), frame)?);
+            report.outputs.push(write_labels_png(&dir.join(format!("{}_stuck_labels.png", s.name)), frame)?);
+        }
+    }
+    Ok(report)
+}
+
+/// Loads and runs a scenario file.
+pub fn run_file(path: &Path, options: &RunOptions) -> Result<(Scenario, Report), SimError> {
+    let scenario = Scenario::load(path)?;
+    let report = run(&scenario, options)?;
+    Ok((scenario, report))
+}
+
+fn stuck_event(
+    time: f64,
+    reason: StuckReason,
+    cells: &[(u32, u32)],
+    costmap: &Costmap2D,
+    map: &VoxelMap,
+) -> StuckEvent {
+    let g = costmap.geometry();
+    let points: Vec<[f64; 2]> = cells.iter().map(|&(i, j)| g.cell_centre(i, j).into()).collect();
+    let occupied = map.config().sensor.occupied_threshold;
+    let voxels = points
+        .iter()
+        .map(|p| {
+            let r = g.resolution / 2.0;
+            let aabb = parry3d_f64::bounding_volume::Aabb::new(
+                Point3::new(p[0] - r, p[1] - r, -0.25),
+                Point3::new(p[0] + r, p[1] + r, 2.0),
+            );
+            map.voxels_in_aabb(&aabb).map(|v| v.iter().filter(|(_, v)| v.occupancy() > occupied).count()).unwrap_or(0)
+        })
+        .sum();
+    StuckEvent { time, reason, blocking_cells: cells.to_vec(), blocking_points: points, blocking_voxels: voxels }
+}
+
+/// Costly cells under the robot's front half and just ahead of it.
+fn cells_in_front(robot: &Robot, costmap: &Costmap2D) -> Vec<(u32, u32)> {
+    let g = costmap.geometry();
+    let (l, w) = (robot.spec.footprint[0] / 2.0, robot.spec.footprint[1] / 2.0);
+    let mut out = Vec::new();
+    let steps = ((l + 0.2) / g.resolution).ceil() as i32;
+    let side = (w / g.resolution).ceil() as i32;
+    for a in 0..=steps {
+        for b in -side..=side {
+            let (fx, fy) = (f64::from(a) * g.resolution, f64::from(b) * g.resolution);
+            let x = robot.x + fx * robot.yaw.cos() - fy * robot.yaw.sin();
+            let y = robot.y + fx * robot.yaw.sin() + fy * robot.yaw.cos();
+            if let Some(c) = g.world_to_cell(x, y)
+                && costmap.cost(c.0, c.1) != FREE_SPACE
+                && costmap.cost(c.0, c.1) != NO_INFORMATION
+                && !out.contains(&c)
+            {
+                out.push(c);
+            }
+        }
+    }
+    out
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> SimError {
+    SimError::Io { path: path.into(), message: e.to_string() }
+}
+
+/// Saves a PNG through a temporary file, then renames it.
+fn save_png(path: &Path, img: &image::RgbImage) -> Result<PathBuf, SimError> {
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| io_err(path, e))?;
+    crate::costmap::write_atomically(path, &bytes).map_err(|e| io_err(path, e))?;
+    Ok(path.to_owned())
+}
+
+/// The costmap as a picture: white free, green passable, red inflated,
+/// black lethal, grey unknown; the path in blue, the robot in orange.
+pub fn write_costmap_png(
+    path: &Path,
+    costmap: &Costmap2D,
+    waypoints: &[(f64, f64)],
+    robot: [f64; 2],
+) -> Result<PathBuf, SimError> {
+    let g = costmap.geometry();
+    let mut img = image::RgbImage::from_fn(g.width, g.height, |i, row| {
+        let c = costmap.cost(i, g.height - 1 - row);
+        image::Rgb(match c {
+            FREE_SPACE => [255, 255, 255],
+            NO_INFORMATION => [128, 128, 128],
+            LETHAL_OBSTACLE => [0, 0, 0],
+            INSCRIBED_INFLATED_OBSTACLE => [200, 60, 60],
+            c if c <= 60 => [150, 220, 150],
+            c => [255, 255 - c, 255 - c],
+        })
+    });
+    let mut mark = |x: f64, y: f64, colour: [u8; 3]| {
+        if let Some((i, j)) = g.world_to_cell(x, y) {
+            img.put_pixel(i, g.height - 1 - j, image::Rgb(colour));
+        }
+    };
+    for w in waypoints {
+        mark(w.0, w.1, [30, 60, 255]);
+    }
+    for dx in [-0.05, 0.0, 0.05] {
+        for dy in [-0.05, 0.0, 0.05] {
+            mark(robot[0] + dx, robot[1] + dy, [255, 140, 0]);
+        }
+    }
+    save_png(path, &img)
+}
+
+fn write_rgb_png(path: &Path, f: &RenderedFrame) -> Result<PathBuf, SimError> {
+    save_png(path, &image::RgbImage::from_fn(f.width, f.height, |x, y| image::Rgb(f.rgb[(y * f.width + x) as usize])))
+}
+
+/// Ground-truth labels: plant green, artificial red, ground grey, none black.
+pub fn write_labels_png(path: &Path, f: &RenderedFrame) -> Result<PathBuf, SimError> {
+    let img = image::RgbImage::from_fn(f.width, f.height, |x, y| {
+        image::Rgb(match f.labels[(y * f.width + x) as usize] {
+            0 => [40, 200, 40],
+            1 => [220, 40, 40],
+            2 => [140, 140, 140],
+            _ => [0, 0, 0],
+        })
+    });
+    save_png(path, &img)
+}

@@ -1,0 +1,265 @@
+//! Scenario files (TOML, `deny_unknown_fields`): the world, the robot's
+//! start and goal, camera and noise, the scene model, the person, and what
+//! must happen.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::oracle::OracleModel;
+use super::person::PersonSpec;
+use super::render::{Lighting, SensorNoise};
+use super::robot::RobotSpec;
+use super::{SimError, WorldSpec};
+use crate::costmap::{InflationConfig, PlantLayerConfig};
+
+/// Where the robot starts and where it must go.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotTask {
+    /// Start `[x, y, yaw_deg]`.
+    pub start: [f64; 3],
+    /// Goal `[x, y]`.
+    pub goal: [f64; 2],
+    /// The goal counts as reached within this distance, metres.
+    #[serde(default = "default_tolerance")]
+    pub goal_tolerance: f64,
+    /// Body, speeds and camera mount.
+    #[serde(default)]
+    pub body: RobotSpec,
+}
+
+fn default_tolerance() -> f64 {
+    0.3
+}
+
+/// The camera's image.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraSpec {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Horizontal field of view, degrees.
+    pub hfov_deg: f64,
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        Self { width: 320, height: 240, hfov_deg: 87.0 }
+    }
+}
+
+/// Which scene model labels the frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ModelSpec {
+    /// Ground truth with configurable confusion.
+    Oracle(OracleModel),
+}
+
+/// The costmap the robot plans on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostmapSpec {
+    /// Lower-left corner `[x, y]`, metres.
+    pub origin: [f64; 2],
+    /// Extent `[x, y]`, metres.
+    pub size: [f64; 2],
+    /// Cell size, metres (also the voxel size).
+    pub resolution: f64,
+    /// The plant-aware layer.
+    pub plant_layer: PlantLayerConfig,
+    /// Inflation (its inscribed radius is the robot's).
+    pub inflation_radius: f64,
+    /// Inflation decay, 1/m.
+    pub cost_scaling_factor: f64,
+    /// Whether the robot has a surveyed map of the greenhouse's fixed
+    /// structure (row pots and stems, pipes) as a static layer.
+    pub known_structure: bool,
+}
+
+impl Default for CostmapSpec {
+    fn default() -> Self {
+        let i = InflationConfig::default();
+        Self {
+            origin: [-1.0, -4.0],
+            size: [12.0, 8.0],
+            resolution: 0.05,
+            plant_layer: PlantLayerConfig::default(),
+            inflation_radius: i.inflation_radius,
+            cost_scaling_factor: i.cost_scaling_factor,
+            known_structure: true,
+        }
+    }
+}
+
+/// What must happen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Expectations {
+    /// Whether the way to the goal is blocked before any refinement.
+    #[serde(default)]
+    pub blocked_before_refinement: Option<bool>,
+    /// Whether the goal is reached within the time limit (after refinement
+    /// where the scenario needs one).
+    #[serde(default)]
+    pub goal_reached: Option<bool>,
+    /// World points `[x, y]` whose costmap cells must be lethal at the end
+    /// and that no planned path may cross.
+    #[serde(default)]
+    pub stay_lethal: Vec<[f64; 2]>,
+}
+
+/// A scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioSpec {
+    /// Short name.
+    pub name: String,
+    /// What it shows.
+    #[serde(default)]
+    pub description: String,
+    /// The world file, relative to the scenario file.
+    pub world: PathBuf,
+    /// Seed for noise.
+    #[serde(default)]
+    pub seed: u64,
+    /// Simulated seconds before giving up.
+    pub time_limit: f64,
+    /// Simulation step, seconds (one camera frame per step).
+    #[serde(default = "default_dt")]
+    pub dt: f64,
+    /// Robot task.
+    pub robot: RobotTask,
+    /// Camera image.
+    #[serde(default)]
+    pub camera: CameraSpec,
+    /// Sensor noise.
+    #[serde(default)]
+    pub noise: SensorNoise,
+    /// Light.
+    #[serde(default)]
+    pub lighting: Lighting,
+    /// Scene model.
+    pub model: ModelSpec,
+    /// The person, if any.
+    #[serde(default)]
+    pub person: Option<PersonSpec>,
+    /// The costmap.
+    #[serde(default)]
+    pub costmap: CostmapSpec,
+    /// What must happen.
+    #[serde(default)]
+    pub expect: Expectations,
+}
+
+fn default_dt() -> f64 {
+    0.2
+}
+
+/// A scenario with its world loaded.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file's content.
+    pub spec: ScenarioSpec,
+    /// The world it names.
+    pub world: WorldSpec,
+    /// Where the file was.
+    pub path: PathBuf,
+}
+
+fn invalid(field: &str, message: impl Into<String>) -> SimError {
+    SimError::Invalid { field: field.into(), message: message.into() }
+}
+
+impl Scenario {
+    /// Reads a scenario and its world; errors name the file and field.
+    pub fn load(path: &Path) -> Result<Self, SimError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| SimError::Io { path: path.into(), message: e.to_string() })?;
+        let spec: ScenarioSpec =
+            toml::from_str(&text).map_err(|e| SimError::Parse { path: path.into(), message: e.to_string() })?;
+        let world_path = path.parent().unwrap_or(Path::new(".")).join(&spec.world);
+        if !world_path.is_file() {
+            return Err(invalid("world", format!("{} does not exist", world_path.display())));
+        }
+        let world = WorldSpec::load(&world_path)?;
+        let s = Self { spec, world, path: path.into() };
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Checks everything that can be checked without running; the error names the field.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let s = &self.spec;
+        if !(s.time_limit.is_finite() && s.time_limit > 0.0) {
+            return Err(invalid("time_limit", format!("{} must be positive", s.time_limit)));
+        }
+        if !(s.dt.is_finite() && s.dt > 0.0 && s.dt <= 1.0) {
+            return Err(invalid("dt", format!("{} must be in (0, 1]", s.dt)));
+        }
+        s.robot.body.validate()?;
+        if !(s.robot.goal_tolerance.is_finite() && s.robot.goal_tolerance > 0.0) {
+            return Err(invalid("robot.goal_tolerance", "must be positive"));
+        }
+        for (f, v) in [("robot.start", s.robot.start.to_vec()), ("robot.goal", s.robot.goal.to_vec())] {
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(invalid(f, "must be finite"));
+            }
+        }
+        if s.camera.width < 8 || s.camera.height < 8 || !(s.camera.hfov_deg > 1.0 && s.camera.hfov_deg < 170.0) {
+            return Err(invalid(
+                "camera",
+                format!("{}x{} at {} deg is not a usable camera", s.camera.width, s.camera.height, s.camera.hfov_deg),
+            ));
+        }
+        s.noise.validate()?;
+        match &s.model {
+            ModelSpec::Oracle(o) => o.validate()?,
+        }
+        if let ModelSpec::Oracle(o) = &s.model
+            && (!s.camera.width.is_multiple_of(o.stride) || !s.camera.height.is_multiple_of(o.stride))
+        {
+            return Err(invalid(
+                "model.stride",
+                format!("{} must divide the camera's {}x{}", o.stride, s.camera.width, s.camera.height),
+            ));
+        }
+        let c = &s.costmap;
+        if !(c.resolution.is_finite() && c.resolution > 0.0) {
+            return Err(invalid("costmap.resolution", format!("{} must be positive", c.resolution)));
+        }
+        if !(c.size[0] > 0.0 && c.size[1] > 0.0 && c.size.iter().all(|v| v.is_finite())) {
+            return Err(invalid("costmap.size", format!("{:?} must be positive", c.size)));
+        }
+        c.plant_layer.validate().map_err(|m| invalid("costmap.plant_layer", m))?;
+        let inside = |p: [f64; 2]| {
+            p[0] >= c.origin[0]
+                && p[1] >= c.origin[1]
+                && p[0] < c.origin[0] + c.size[0]
+                && p[1] < c.origin[1] + c.size[1]
+        };
+        if !inside([s.robot.start[0], s.robot.start[1]]) {
+            return Err(invalid("robot.start", "is outside the costmap"));
+        }
+        if !inside(s.robot.goal) {
+            return Err(invalid("robot.goal", "is outside the costmap"));
+        }
+        self.world.validate()?;
+        let world = self.world.build()?;
+        let body_top = s.robot.body.body_height;
+        let goal_blocked = (1..=4).any(|k| {
+            world.point_blocked(&nalgebra::Point3::new(s.robot.goal[0], s.robot.goal[1], body_top * f64::from(k) / 4.0))
+        });
+        if goal_blocked {
+            return Err(invalid("robot.goal", format!("{:?} is inside an obstacle", s.robot.goal)));
+        }
+        let robot = super::robot::Robot::new(s.robot.body, s.robot.start);
+        if robot.in_collision(&world) {
+            return Err(invalid("robot.start", format!("{:?}: the robot's body overlaps an obstacle", s.robot.start)));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,303 @@
+//! The simulator: scenario files, determinism, physics, sensing, and the
+//! runner's claims on the oracle model.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Point3;
+use plantnav::camera::PinholeIntrinsics;
+use plantnav::frame::SemanticClass;
+use plantnav::sim::dataset::DatasetConfig;
+use plantnav::sim::oracle::{Confusion, OracleModel};
+use plantnav::sim::person::{Person, PersonSpec};
+use plantnav::sim::render::NO_LABEL;
+use plantnav::sim::robot::{Robot, RobotSpec};
+use plantnav::sim::runner::{RunOptions, run_file};
+use plantnav::sim::scenario::Scenario;
+use plantnav::sim::{CameraRig, Renderer, SensorNoise, SimError, Variety, WorldSpec};
+
+fn scenario_files() -> Vec<PathBuf> {
+    let mut v: Vec<_> = std::fs::read_dir("sim_scenarios")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn rows_world() -> plantnav::sim::World {
+    WorldSpec::load(Path::new("maps/greenhouse_rows.toml")).unwrap().build().unwrap()
+}
+
+fn rig(robot: &Robot) -> CameraRig {
+    CameraRig {
+        intrinsics: PinholeIntrinsics::from_fov(87f64.to_radians(), 160, 120).unwrap(),
+        t_map_camera: robot.t_map_camera(),
+    }
+}
+
+#[test]
+fn every_scenario_file_loads() {
+    let files = scenario_files();
+    assert!(files.len() >= 6, "{files:?}");
+    for f in files {
+        Scenario::load(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+    }
+}
+
+#[test]
+fn open_aisle_reaches_the_goal() {
+    let (scenario, report) = run_file(Path::new("sim_scenarios/open_aisle.toml"), &RunOptions::default()).unwrap();
+    assert!(report.goal_reached, "{report}");
+    assert!(report.stuck_events.is_empty(), "{report}");
+    assert!(report.failures(&scenario).is_empty(), "{report}");
+    assert!(report.timings.render_ms > 0.0);
+}
+
+#[test]
+fn a_real_obstacle_is_never_planned_through() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = RunOptions { output_dir: Some(dir.path().into()), ..Default::default() };
+    let (scenario, report) = run_file(Path::new("sim_scenarios/obstacle_behind_leaves.toml"), &options).unwrap();
+    assert!(report.planned_through.is_empty(), "{report}");
+    assert!(report.stay_lethal.iter().all(|(_, lethal)| *lethal), "{report}");
+    assert!(report.blocked_before_refinement && !report.goal_reached, "{report}");
+    // The crate's face is what blocks the way.
+    let stuck = &report.stuck_events[0];
+    assert!(stuck.blocking_points.iter().all(|p| (3.6..4.3).contains(&p[0]) && (0.2..1.4).contains(&p[1])), "{report}");
+    assert!(report.touch_keypoints > 0, "the touching hand was never seen: {report}");
+    assert!(report.failures(&scenario).is_empty(), "{report}");
+    for o in &report.outputs {
+        assert!(image::open(o).is_ok(), "{} is not an image", o.display());
+    }
+    assert_eq!(report.outputs.len(), 4, "{report}");
+}
+
+#[test]
+fn rendering_is_deterministic_by_seed() {
+    let world = rows_world();
+    let robot = Robot::new(RobotSpec::default(), [0.2, 0.8, 0.0]);
+    let r = Renderer { seed: 9, ..Default::default() };
+    let (a, b) = (r.render(&world, &rig(&robot), 3), r.render(&world, &rig(&robot), 3));
+    let bits = |f: &plantnav::sim::RenderedFrame| f.depth.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(a.rgb, b.rgb);
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a.labels, b.labels);
+    let c = Renderer { seed: 10, ..Default::default() }.render(&world, &rig(&robot), 3);
+    assert_ne!(bits(&a), bits(&c), "noise ignores the seed");
+    assert_eq!(a.labels, c.labels, "ground truth depends on the seed");
+    // And worlds are deterministic by their seed.
+    let w2 = rows_world();
+    assert_eq!(world.primitives().len(), w2.primitives().len());
+}
+
+#[test]
+fn renders_every_class_and_any_resolution() {
+    let world = rows_world();
+    let robot = Robot::new(RobotSpec::default(), [0.2, 0.8, 0.0]);
+    let mut rig = rig(&robot);
+    rig.intrinsics = PinholeIntrinsics::from_fov(87f64.to_radians(), 640, 480).unwrap();
+    let f = Renderer::default().render(&world, &rig, 0);
+    assert_eq!((f.width, f.height, f.rgb.len()), (640, 480, 640 * 480));
+    for class in SemanticClass::ALL {
+        assert!(f.labels.iter().filter(|&&l| l == class as u8).count() > 500, "{class:?} missing");
+    }
+    assert!(f.labels.contains(&NO_LABEL), "no sky");
+    assert!(f.valid_depth_fraction() > 0.5);
+}
+
+#[test]
+fn depth_noise_grows_with_distance_and_is_registered_with_an_offset() {
+    let world = rows_world();
+    let robot = Robot::new(RobotSpec::default(), [0.2, 0.8, 0.0]);
+    let rig = rig(&robot);
+    let noise = SensorNoise {
+        missing_rate: 0.0,
+        grazing_missing: 0.0,
+        flying_pixel_rate: 0.0,
+        registration_offset: [0, 0],
+        ..Default::default()
+    };
+    let f = Renderer { noise, ..Default::default() }.render(&world, &rig, 0);
+    let (mut near, mut far) = (Vec::new(), Vec::new());
+    for (d, t) in f.depth.data().iter().zip(&f.true_depth) {
+        if t.is_finite() && d.is_finite() {
+            let rel = f64::from(d - t);
+            if *t < 1.5 {
+                near.push(rel)
+            } else if *t > 3.0 {
+                far.push(rel)
+            }
+        }
+    }
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    assert!(near.len() > 100 && far.len() > 100);
+    assert!(rms(&far) > 3.0 * rms(&near), "near {} far {}", rms(&near), rms(&far));
+    // A registration offset moves depth against colour.
+    let shifted =
+        Renderer { noise: SensorNoise { registration_offset: [3, 0], ..SensorNoise::none() }, ..Default::default() }
+            .render(&world, &rig, 0);
+    let exact = Renderer { noise: SensorNoise::none(), ..Default::default() }.render(&world, &rig, 0);
+    let w = 160usize;
+    for row in 0..120usize {
+        for col in 3..w {
+            let (a, b) = (shifted.depth.data()[row * w + col], exact.depth.data()[row * w + col - 3]);
+            assert!(a == b || (a.is_nan() && b.is_nan()));
+        }
+    }
+    // Missing returns happen.
+    let holes = Renderer::default().render(&world, &rig, 0);
+    assert!(holes.valid_depth_fraction() < exact.valid_depth_fraction());
+}
+
+#[test]
+fn the_robot_pushes_through_leaves_but_not_pots() {
+    // Leaves of a row reach 0.45 m into the aisle; pots stand on the row line.
+    let spec: WorldSpec =
+        toml::from_str("seed = 1\n[[rows]]\nfrom = [2.0, 0.0]\nto = [2.0, 3.0]\nleaf_reach = 0.6\n").unwrap();
+    let world = spec.build().unwrap();
+    // Driving along the row at 0.45 m from it brushes the leaves: free.
+    let mut alongside = Robot::new(RobotSpec::default(), [2.45 + 0.2, -0.5, 90.0]);
+    let moved = alongside.drive(&world, 0.4, 0.0, 8.0);
+    assert!(moved > 3.0, "stopped by leaves after {moved} m");
+    // Driving into the row stops at the pot.
+    let mut into = Robot::new(RobotSpec::default(), [0.5, 1.0, 0.0]);
+    let moved = into.drive(&world, 0.4, 0.0, 8.0);
+    assert!(moved < 1.5 && into.x < 2.0, "drove through a pot to x = {}", into.x);
+    assert!(!into.in_collision(&world));
+}
+
+#[test]
+fn the_hand_is_seen_only_when_visible() {
+    // An open floor with a tall crate at x = 3..3.4.
+    let world: WorldSpec =
+        toml::from_str("[[objects]]\nkind = \"box\"\nat = [3.2, 0.0]\nsize = [0.4, 1.0, 1.8]\n").unwrap();
+    let world = world.build().unwrap();
+    let robot = Robot::new(RobotSpec::default(), [0.0, 0.0, 0.0]);
+    let rig = rig(&robot);
+    let spec = |start: [f64; 2], touch: [f64; 3]| PersonSpec {
+        start,
+        touch: vec![touch],
+        speed: 1.0,
+        dwell: 5.0,
+        wait_for_stuck: false,
+        keypoint_noise_px: 1.0,
+    };
+    // Walk up and put the hand on the part (dwell 5 s: still touching after 2 s).
+    let walk = |mut p: Person| {
+        for _ in 0..20 {
+            p.step(0.1);
+        }
+        assert!(p.touching().is_some());
+        p
+    };
+    let seen = |p: &Person| p.detect_hand(&world.with_extra(&p.shapes()).unwrap(), &rig, 0);
+    // Touching the crate's near face, standing beside it: seen, where the hand is.
+    let p = walk(Person::new(spec([2.6, 0.9], [3.0, 0.3, 0.8])).unwrap());
+    let k = seen(&p).expect("hand in view");
+    let (u, v) = rig.intrinsics.project(&(rig.t_map_camera.inverse() * p.hand())).unwrap();
+    assert!((k.u - u).hypot(k.v - v) < 6.0 && k.confidence > 0.3, "{k:?} vs ({u}, {v})");
+    // Touching the crate's far face: hidden behind it.
+    let p = walk(Person::new(spec([3.9, 0.2], [3.4, 0.1, 0.8])).unwrap());
+    assert!(seen(&p).is_none());
+    // Behind the robot: out of view.
+    let p = walk(Person::new(spec([-2.0, 0.5], [-2.0, 0.0, 0.7])).unwrap());
+    assert!(seen(&p).is_none());
+    assert!(Person::new(PersonSpec { speed: -1.0, ..spec([0.0, 0.0], [0.0, 0.0, 0.0]) }).is_err());
+}
+
+#[test]
+fn the_oracle_can_misread_a_variety() {
+    let spec: WorldSpec =
+        toml::from_str("seed = 1\n[[rows]]\nfrom = [2.0, -1.0]\nto = [2.0, 1.0]\nvariety = \"flowering\"\n").unwrap();
+    let world = spec.build().unwrap();
+    let robot = Robot::new(RobotSpec::default(), [0.5, 0.0, 0.0]);
+    let f = Renderer::default().render(&world, &rig(&robot), 0);
+    let plain = OracleModel::default().predict(&f, 0).unwrap();
+    let confused = OracleModel {
+        confusion: vec![Confusion {
+            variety: Variety::Flowering,
+            predict_as: SemanticClass::ArtificialObject,
+            probability: 1.0,
+        }],
+        ..Default::default()
+    }
+    .predict(&f, 0)
+    .unwrap();
+    let count = |s: &plantnav::frame::SemanticImage, c: SemanticClass| {
+        (0..s.height())
+            .flat_map(|r| (0..s.width()).map(move |q| (q, r)))
+            .filter(|&(q, r)| s.class_probs(q, r)[c as usize] > 0.5)
+            .count()
+    };
+    assert!(count(&plain, SemanticClass::Plant) > 50);
+    assert!(count(&confused, SemanticClass::Plant) < count(&plain, SemanticClass::Plant) / 5);
+    assert!(count(&confused, SemanticClass::ArtificialObject) > count(&plain, SemanticClass::ArtificialObject) + 40);
+}
+
+#[test]
+fn dataset_samples_are_deterministic_and_mostly_common() {
+    let cfg = DatasetConfig { width: 96, height: 72, ..Default::default() };
+    let (a, b) = (cfg.sample(5, 2).unwrap(), cfg.sample(5, 2).unwrap());
+    assert_eq!(a.frame.rgb, b.frame.rgb);
+    assert_eq!(a.world, b.world);
+    assert_ne!(cfg.sample(5, 3).unwrap().world, a.world);
+    let mut per_variety = [0usize; 4];
+    for i in 0..40 {
+        for r in cfg.sample(1, i).unwrap().world.rows {
+            per_variety[Variety::ALL.iter().position(|&v| v == r.variety).unwrap()] += 1;
+        }
+    }
+    assert!(per_variety[0] > per_variety[1] + per_variety[2] + per_variety[3], "{per_variety:?}");
+    assert!(DatasetConfig { variety_weights: [0.0; 4], ..Default::default() }.validate().is_err());
+}
+
+/// Writes a scenario based on open_aisle with `edit` applied, and loads it.
+fn load_edited(edit: impl Fn(String) -> String) -> Result<Scenario, SimError> {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string("sim_scenarios/open_aisle.toml").unwrap();
+    let text = edit(text).replace("../maps/", &format!("{}/maps/", env!("CARGO_MANIFEST_DIR")));
+    let path = dir.path().join("s.toml");
+    std::fs::write(&path, text).unwrap();
+    Scenario::load(&path)
+}
+
+#[test]
+fn bad_scenario_files_name_the_field() {
+    let err = |edit: &dyn Fn(String) -> String| load_edited(edit).err().map(|e| e.to_string()).unwrap_or_default();
+    let e = err(&|s| s.replace("seed = 1", "seed = 1\ncolour = \"red\""));
+    assert!(e.contains("colour"), "{e}");
+    let e = err(&|s| s.replace("greenhouse_rows.toml", "missing.toml"));
+    assert!(e.contains("world") && e.contains("missing.toml"), "{e}");
+    let e = err(&|s| s.replace("time_limit = 40.0", "time_limit = -4.0"));
+    assert!(e.contains("time_limit"), "{e}");
+    let e = err(&|s| s + "\n[camera]\nwidth = 0\n");
+    assert!(e.contains("camera"), "{e}");
+    let e = err(&|s| s.replace("goal = [8.8, 0.8]", "goal = [4.0, 0.0]"));
+    assert!(e.contains("robot.goal") && e.contains("inside an obstacle"), "{e}");
+    let e = err(&|s| s.replace("start = [0.2, 0.8, 0.0]", "start = [1.0, 0.0, 0.0]"));
+    assert!(e.contains("robot.start"), "{e}");
+    let e = err(&|s| s.replace("[robot]", "[robot]\nbody = { footprint = [-0.5, 0.4] }"));
+    assert!(e.contains("robot.footprint[0]"), "{e}");
+    // A world with a negative size.
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("w.toml");
+    std::fs::write(&world, "[[objects]]\nkind = \"box\"\nat = [3.0, 3.0]\nsize = [0.5, -0.5, 0.5]\n").unwrap();
+    let e =
+        load_edited(|s| s.replace("../maps/greenhouse_rows.toml", world.to_str().unwrap())).err().unwrap().to_string();
+    assert!(e.contains("objects[0].size[1]"), "{e}");
+}
+
+#[test]
+fn a_camera_looking_at_nothing_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string("sim_scenarios/open_aisle.toml")
+        .unwrap()
+        .replace("../maps/", &format!("{}/maps/", env!("CARGO_MANIFEST_DIR")))
+        .replace("[robot]", "[robot]\nbody = { camera_pitch_deg = -80.0 }");
+    let path = dir.path().join("s.toml");
+    std::fs::write(&path, text).unwrap();
+    let e = run_file(&path, &RunOptions::default()).err().unwrap().to_string();
+    assert!(e.contains("camera") && e.contains("looks at nothing"), "{e}");
+    let _ = Point3::<f64>::origin();
+}
