@@ -542,6 +542,9 @@ pub fn write_costmap_png(
             mark(robot[0] + dx, robot[1] + dy, [255, 140, 0]);
         }
     }
+    // Cells as squares of a few pixels, so that a small map is legible.
+    let scale = (480 / g.width).clamp(1, 8);
+    let img = image::imageops::resize(&img, g.width * scale, g.height * scale, image::imageops::FilterType::Nearest);
     save_png(path, &img)
 }
 
