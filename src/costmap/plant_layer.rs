@@ -192,3 +192,34 @@ impl Layer for PlantLayer {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::one_hot;
+    use crate::voxel_map::{Voxel, VoxelMapConfig};
+
+    /// A map with one artificial-object voxel at 0.5 m over cell (0, 0), hit `hits` times.
+    fn map_with_obstacle(hits: u32) -> VoxelMap {
+        let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+        let cfg = *map.config();
+        let mut v = Voxel::unobserved(0.0);
+        for _ in 0..3 {
+            v.fuse_occupancy(true, &cfg.sensor);
+            v.fuse_class(&one_hot(SemanticClass::ArtificialObject, 0.9), &cfg.sensor);
+        }
+        v.hits = hits;
+        map.insert(VoxelKey::new(0, 0, 10), v).unwrap();
+        map
+    }
+
+    #[test]
+    fn a_single_stray_return_does_not_block() {
+        let g = CostmapGeometry::new(0.0, 0.0, 0.05, 2, 2).unwrap();
+        let layer = PlantLayer::new(PlantLayerConfig::default());
+        assert_eq!(layer.cell_cost(&map_with_obstacle(1), &g, 0, 0), NO_INFORMATION);
+        assert_eq!(layer.cell_cost(&map_with_obstacle(2), &g, 0, 0), LETHAL_OBSTACLE);
+        let strict = PlantLayer::new(PlantLayerConfig { min_hits: 1, ..Default::default() });
+        assert_eq!(strict.cell_cost(&map_with_obstacle(1), &g, 0, 0), LETHAL_OBSTACLE);
+    }
+}

@@ -243,3 +243,28 @@ impl VoxelMap {
         Ok(stats)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::depth_edges;
+    use crate::camera::DepthImage;
+
+    #[test]
+    fn a_step_is_an_edge_and_a_slope_is_not() {
+        // Left half at 1 m, right half at 2 m: a jump of 0.5 m⁻¹.
+        let step = DepthImage::new(20, 4, (0..80).map(|i| if i % 20 < 10 { 1.0 } else { 2.0 }).collect()).unwrap();
+        let mut out = Vec::new();
+        depth_edges(&step, 0.03, 2, &mut out);
+        for r in 0..4 {
+            let row: Vec<bool> = out[r * 20..(r + 1) * 20].to_vec();
+            assert_eq!(row.iter().filter(|&&e| e).count(), 6, "row {r}: {row:?}");
+            assert!(row[7] && row[12] && !row[6] && !row[13]);
+        }
+        // A floor seen at a grazing angle: depth grows fast, inverse depth evenly.
+        let slope = DepthImage::new(4, 40, (0..160).map(|i| 1.0 / (1.0 - 0.02 * (i / 4) as f32)).collect()).unwrap();
+        depth_edges(&slope, 0.03, 2, &mut out);
+        assert!(out.iter().all(|e| !e));
+        depth_edges(&step, 0.0, 2, &mut out);
+        assert!(out.iter().all(|e| !e), "threshold 0 disables");
+    }
+}
