@@ -42,7 +42,7 @@ fn save_png(path: &Path, img: image::DynamicImage) -> Result<(), String> {
     let mut bytes = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
         .map_err(|e| format!("{}: {e}", path.display()))?;
-    plantnav::costmap::write_atomically(path, &bytes).map_err(|e| format!("{}: {e}", path.display()))
+    plantnav::atomic_file::write_atomically(path, &bytes).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn write_sample(dir: &Path, name: &str, s: &Sample) -> Result<serde_json::Value, String> {
@@ -77,7 +77,7 @@ fn write_sample(dir: &Path, name: &str, s: &Sample) -> Result<serde_json::Value,
         "t_map_camera": { "translation": t.translation.vector.as_slice(), "quaternion_xyzw": t.rotation.coords.as_slice() },
     });
     let text = serde_json::to_string_pretty(&info).map_err(|e| e.to_string())?;
-    plantnav::costmap::write_atomically(&dir.join(format!("{name}_camera.json")), text.as_bytes())
+    plantnav::atomic_file::write_atomically(&dir.join(format!("{name}_camera.json")), text.as_bytes())
         .map_err(|e| e.to_string())?;
     let plant_pixels: Vec<usize> = (0..Variety::ALL.len())
         .map(|v| f.variety.iter().zip(&f.labels).filter(|(x, l)| **x as usize == v && **l == 0).count())
@@ -135,7 +135,7 @@ fn main() -> std::process::ExitCode {
         "samples": entries,
     });
     let text = serde_json::to_string_pretty(&manifest).expect("serialisable");
-    if let Err(e) = plantnav::costmap::write_atomically(&args.out.join("manifest.json"), text.as_bytes()) {
+    if let Err(e) = plantnav::atomic_file::write_atomically(&args.out.join("manifest.json"), text.as_bytes()) {
         eprintln!("error: manifest: {e}");
         return std::process::ExitCode::FAILURE;
     }

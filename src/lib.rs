@@ -43,6 +43,7 @@
 
 #![warn(missing_docs)]
 
+pub mod atomic_file;
 pub mod camera;
 pub mod costmap;
 pub mod frame;

@@ -11,7 +11,6 @@
 //! default of 0.25 would read its own unknown grey 205 (occ = 0.196) back as
 //! free.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use image::codecs::pnm::{PnmEncoder, PnmSubtype, SampleEncoding};
@@ -19,6 +18,7 @@ use image::{ExtendedColorType, ImageEncoder};
 use serde::{Deserialize, Serialize};
 
 use super::{CostmapGeometry, OccupancyGridData};
+use crate::atomic_file::write_atomically;
 
 /// What went wrong reading or writing a map_server file.
 #[derive(Debug, thiserror::Error)]
@@ -155,24 +155,6 @@ pub fn load_map_server(yaml_path: &Path) -> Result<OccupancyGridData, MapIoError
         data[geometry.index(col, h - 1 - row)] = value;
     }
     Ok(OccupancyGridData { geometry, data })
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder, so
-/// a crash never leaves a half-written file where a good one was.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), std::io::Error> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
 }
 
 /// Saves occupancy data as a map_server pair in trinary mode, like nav2's

@@ -16,7 +16,7 @@ mod plant_layer;
 mod static_layer;
 
 pub use inflation::{InflationConfig, InflationLayer};
-pub use map_io::{MapIoError, MapMode, MapServerYaml, load_map_server, save_map_server, write_atomically};
+pub use map_io::{MapIoError, MapMode, MapServerYaml, load_map_server, save_map_server};
 pub use plant_layer::{PlantLayer, PlantLayerConfig};
 pub use static_layer::StaticLayer;
 

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::world::person_shapes;
+use super::world::{person_shapes, rest_hand};
 use super::{CameraRig, Primitive, SimError, World};
 
 /// The person's behaviour in a scenario.
@@ -140,17 +140,13 @@ impl Person {
     /// The person's body, with the right hand on the part being touched.
     pub fn shapes(&self) -> Vec<Primitive> {
         let mut v = Vec::new();
-        person_shapes(self.position, self.touching().or_else(|| self.hand_at_rest()), &mut v);
+        person_shapes(self.position, self.touching(), &mut v);
         v
-    }
-
-    fn hand_at_rest(&self) -> Option<Point3<f64>> {
-        None
     }
 
     /// The right hand's position.
     pub fn hand(&self) -> Point3<f64> {
-        self.touching().unwrap_or(Point3::new(self.position.x + 0.05, self.position.y - 0.25, 0.85))
+        self.touching().unwrap_or(rest_hand(self.position))
     }
 
     /// What a pose detector sees of the right hand in this camera: its

@@ -505,7 +505,7 @@ fn io_err(path: &Path, e: impl std::fmt::Display) -> SimError {
 fn save_png(path: &Path, img: &image::RgbImage) -> Result<PathBuf, SimError> {
     let mut bytes = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| io_err(path, e))?;
-    crate::costmap::write_atomically(path, &bytes).map_err(|e| io_err(path, e))?;
+    crate::atomic_file::write_atomically(path, &bytes).map_err(|e| io_err(path, e))?;
     Ok(path.to_owned())
 }
 

@@ -420,6 +420,11 @@ fn build_object(o: &ObjectSpec, prims: &mut Vec<Primitive>) {
     }
 }
 
+/// Where a standing person's right hand hangs at rest.
+pub fn rest_hand(feet: Point3<f64>) -> Point3<f64> {
+    Point3::new(feet.x + 0.05, feet.y - 0.25, 0.85)
+}
+
 /// A standing person at `feet` (legs, torso, head, arms; artificial_object,
 /// not traversable); with `hand`, the right arm reaches to that point.
 pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut Vec<Primitive>) {
@@ -447,7 +452,7 @@ pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut V
     );
     push(prims, pose_at([feet.x, feet.y, 1.68]), SharedShape::new(Ball::new(0.11)), art, false, skin);
     let shoulder = at(0.0, -0.22, 1.42);
-    let hand = hand.unwrap_or(at(0.05, -0.25, 0.85));
+    let hand = hand.unwrap_or(rest_hand(feet));
     push(prims, Isometry3::identity(), SharedShape::new(Capsule::new(shoulder, hand, 0.045)), art, false, clothes);
     push(
         prims,
