@@ -204,7 +204,8 @@ impl Renderer {
             variety: vec![NO_LABEL; n],
         };
         let mut cos = vec![1.0f32; n];
-        let rgb_noise = Normal::new(0.0, self.noise.rgb_sigma.max(1e-12)).expect("finite sigma");
+        // max(0): a NaN or negative sigma (unvalidated settings) means no noise, not a panic.
+        let rgb_noise = Normal::new(0.0, self.noise.rgb_sigma.max(0.0)).expect("sigma is finite and >= 0");
         for row in 0..h {
             for col in 0..w {
                 let i = row * w + col;
@@ -233,8 +234,7 @@ impl Renderer {
                         .variety
                         .map_or(NO_LABEL, |v| Variety::ALL.iter().position(|&x| x == v).unwrap_or(0) as u8);
                 }
-                out.rgb[i] =
-                    colour.map(|c| srgb(c + rgb_noise.sample(&mut rng) as f32 * f32::from(self.noise.rgb_sigma > 0.0)));
+                out.rgb[i] = colour.map(|c| srgb(c + rgb_noise.sample(&mut rng) as f32));
             }
         }
         out.depth = DepthImage::new(k.width, k.height, self.sensor_depth(&out.true_depth, &cos, w, h, &mut rng))
