@@ -47,6 +47,7 @@ pub mod atomic_file;
 pub mod camera;
 pub mod costmap;
 pub mod frame;
+pub mod log_sink;
 pub mod planner;
 pub mod sim;
 pub mod synthetic;

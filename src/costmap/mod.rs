@@ -368,6 +368,12 @@ impl LayeredCostmap {
         self.run(Some(voxel_map), &changed)
     }
 
+    /// Like [`update`](Self::update), with the changed columns already
+    /// drained from the map (by a caller who needs them too).
+    pub fn update_columns(&mut self, voxel_map: &VoxelMap, changed: &[(i32, i32)]) -> CellBounds {
+        self.run(Some(voxel_map), changed)
+    }
+
     /// Runs both phases without a voxel map (static and user layers only).
     pub fn update_without_map(&mut self) -> CellBounds {
         self.run(None, &[])

@@ -23,6 +23,7 @@ use crate::costmap::{
     LETHAL_OBSTACLE, LayeredCostmap, NO_INFORMATION, PlantLayer, StaticLayer,
 };
 use crate::frame::Frame;
+use crate::log_sink::{EventLevel, LogSink, NullSink};
 use crate::planner::{PlanOutcome, Planner, PlannerConfig};
 use crate::voxel_map::{VoxelMap, VoxelMapConfig};
 
@@ -199,6 +200,11 @@ const NO_PROGRESS_SECONDS: f64 = 4.0;
 
 /// Runs a loaded scenario.
 pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError> {
+    run_with_sink(scenario, options, &mut NullSink)
+}
+
+/// Runs a loaded scenario, reporting every stage of every step to `sink`.
+pub fn run_with_sink(scenario: &Scenario, options: &RunOptions, sink: &mut dyn LogSink) -> Result<Report, SimError> {
     let s = &scenario.spec;
     let world = scenario.world.build()?;
     let ModelSpec::Oracle(oracle) = &s.model;
@@ -289,9 +295,13 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
         let with_person = person.as_ref().map(|p| world.with_extra(&p.shapes())).transpose()?;
         let world_now: &World = with_person.as_ref().unwrap_or(&world);
         let rig = CameraRig { intrinsics: k, t_map_camera: robot.t_map_camera() };
+        sink.set_time(step as u64, t);
         let clock = Instant::now();
         let rendered = renderer.render(world_now, &rig, step as u64);
         times[0].push(clock.elapsed().as_secs_f64() * 1e3);
+        sink.camera(&k, &rig.t_map_camera);
+        sink.rgb(rendered.width, rendered.height, &rendered.rgb);
+        sink.depth(&rendered.depth);
         if step == 0 && rendered.valid_depth_fraction() < 0.01 {
             return Err(SimError::Invalid {
                 field: "robot.body.camera_pitch_deg".into(),
@@ -301,20 +311,27 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
         let clock = Instant::now();
         let semantics = oracle.predict(&rendered, step as u64).map_err(|e| pipeline(&e))?;
         times[1].push(clock.elapsed().as_secs_f64() * 1e3);
+        sink.semantics(&semantics);
         let frame =
             Frame { depth: rendered.depth.clone(), intrinsics: k, t_map_camera: rig.t_map_camera, semantics, stamp: t };
         let clock = Instant::now();
         map.integrate(&frame).map_err(|e| pipeline(&e))?;
         times[2].push(clock.elapsed().as_secs_f64() * 1e3);
         let clock = Instant::now();
-        costmap.update(&mut map);
+        let changed = map.take_dirty_columns();
+        costmap.update_columns(&map, &changed);
         times[3].push(clock.elapsed().as_secs_f64() * 1e3);
+        sink.voxels(&map, &changed);
+        sink.costmap(costmap.master());
+        sink.robot(&robot.t_map_base(), robot.spec.footprint);
 
         if let Some(p) = &person
-            && p.touching().is_some()
-            && p.detect_hand(world_now, &rig, step as u64).is_some()
+            && let Some(hand) = p.detect_hand(world_now, &rig, step as u64)
         {
-            report.touch_keypoints += 1;
+            sink.hand_keypoint(hand.u, hand.v, hand.confidence);
+            if p.touching().is_some() {
+                report.touch_keypoints += 1;
+            }
         }
 
         let clock = Instant::now();
@@ -322,6 +339,9 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
             .plan_with_fixed(costmap.master(), fixed.as_ref(), (robot.x, robot.y), goal)
             .map_err(|e| pipeline(&e))?;
         times[4].push(clock.elapsed().as_secs_f64() * 1e3);
+        for (stage, v) in ["render", "model", "fuse", "costmap", "plan"].iter().zip(&times) {
+            sink.timing(stage, *v.last().expect("pushed this step"));
+        }
         if step == 0 {
             report.path_at_start = outcome.is_path();
         }
@@ -335,6 +355,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
                 }
                 last_path = path.waypoints.clone();
                 remaining = path.length;
+                sink.path(&path.waypoints);
                 if first_costmap.is_none() {
                     first_costmap = Some((costmap.master().clone(), last_path.clone()));
                 }
@@ -356,6 +377,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
                         costmap.master(),
                         &map,
                     ));
+                    sink.event(EventLevel::Warning, &describe(report.stuck_events.last().expect("pushed")));
                     stuck_frame.get_or_insert_with(|| rendered.clone());
                     if first_costmap.is_none() {
                         first_costmap = Some((costmap.master().clone(), Vec::new()));
@@ -393,6 +415,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
             best_time = t;
             let cells = cells_in_front(&robot, costmap.master());
             report.stuck_events.push(stuck_event(t, StuckReason::NoProgress, &cells, costmap.master(), &map));
+            sink.event(EventLevel::Warning, &describe(report.stuck_events.last().expect("pushed")));
             stuck_frame.get_or_insert_with(|| rendered.clone());
             if let Some(p) = &mut person {
                 p.call();
@@ -444,9 +467,30 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
 
 /// Loads and runs a scenario file.
 pub fn run_file(path: &Path, options: &RunOptions) -> Result<(Scenario, Report), SimError> {
+    run_file_with_sink(path, options, &mut NullSink)
+}
+
+/// Loads and runs a scenario file, reporting to `sink`.
+pub fn run_file_with_sink(
+    path: &Path,
+    options: &RunOptions,
+    sink: &mut dyn LogSink,
+) -> Result<(Scenario, Report), SimError> {
     let scenario = Scenario::load(path)?;
-    let report = run(&scenario, options)?;
+    let report = run_with_sink(&scenario, options, sink)?;
     Ok((scenario, report))
+}
+
+/// One line about a stuck moment.
+fn describe(e: &StuckEvent) -> String {
+    let first = e.blocking_points.first().map_or(String::new(), |p| format!(", first at ({:.2}, {:.2})", p[0], p[1]));
+    format!(
+        "stuck ({:?}) at {:.1} s: {} blocking cells, {} voxels{first}",
+        e.reason,
+        e.time,
+        e.blocking_cells.len(),
+        e.blocking_voxels
+    )
 }
 
 fn stuck_event(

@@ -16,11 +16,12 @@ mod voxel;
 pub use clearing::ClearingMethod;
 pub use integrate::IntegrationStats;
 pub use key::{KEY_LIMIT, VoxelKey};
+/// The axis-aligned box type of the queries (parry3d's).
+pub use parry3d_f64::bounding_volume::Aabb;
 pub use raycast::{SegmentWalk, for_each_voxel_on_segment, for_each_voxel_on_segment_in_blocks};
 pub use voxel::{SensorModel, Voxel, logit, sigmoid};
 
 use nalgebra::{Point3, Vector3};
-use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::query::PointQuery;
 use rustc_hash::{FxHashMap, FxHashSet};
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,54 @@
+"""Checks a plantnav Rerun recording with Rerun's own tools.
+
+Usage: python3 scripts/verify_rerun.py FILE.rrd STEPS
+Runs `rerun rrd verify` (and checks its text: it exits 0 on files that are
+no RRD at all) and `rerun rrd stats`, then reads the file back with
+rerun.experimental.RrdReader and asserts the entity paths and row counts a
+run of STEPS steps must have. Prints `N passed, N failed`; exits 1 on any
+failure.
+"""
+
+import subprocess
+import sys
+from collections import Counter
+
+import rerun.experimental as rrx
+
+
+def main() -> int:
+    path, steps = sys.argv[1], int(sys.argv[2])
+    passed, failed = 0, 0
+
+    def check(ok: bool, what: str) -> None:
+        nonlocal passed, failed
+        if ok:
+            passed += 1
+        else:
+            failed += 1
+            print(f"FAILED: {what}")
+
+    verify = subprocess.run(["rerun", "rrd", "verify", path], capture_output=True, text=True, timeout=120)
+    text = verify.stdout + verify.stderr
+    check(verify.returncode == 0 and "1 file verified" in text, f"rerun rrd verify: {text.strip()}")
+    stats = subprocess.run(["rerun", "rrd", "stats", path], capture_output=True, text=True, timeout=120)
+    check(stats.returncode == 0 and len(stats.stdout) > 0, f"rerun rrd stats: {stats.stderr.strip()}")
+
+    rows: Counter = Counter()
+    for chunk in rrx.RrdReader(path).stream().to_chunks():
+        rows[str(chunk.entity_path)] += chunk.num_rows
+    print("rows per entity:", dict(sorted(rows.items())))
+    # The segmentation also holds its static annotation context: one more row.
+    check(rows.get("/world/camera/segmentation", 0) == steps + 1, "segmentation rows")
+    per_frame = ["/world/camera/rgb", "/world/camera/depth", "/world/camera/traversability", "/costmap", "/world/costmap", "/world/robot",
+                 "/world/robot/footprint", "/timings/render", "/timings/fuse", "/timings/plan"]
+    for entity in per_frame:
+        check(rows.get(entity, 0) == steps, f"{entity}: {rows.get(entity, 0)} rows, expected {steps}")
+    check(rows.get("/events", 0) >= 1, "no stuck event in /events")
+    check(sum(1 for e in rows if e.startswith("/world/voxels/")) >= 3, "fewer than 3 voxel tiles")
+    check("/world/camera/hand" in rows, "no hand keypoint")
+    print(f"{passed} passed, {failed} failed")
+    return 0 if failed == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+//! Where the pipeline shows its work: a sink that every stage reports to,
+//! so a viewer (the `plantnav-rerun` plugin) can show why the robot thinks
+//! a plant is a wall. The core depends on no viewer; every method has a
+//! default that does nothing, and [`NullSink`] is the sink that ignores all.
+
+use nalgebra::Isometry3;
+
+use crate::camera::{DepthImage, PinholeIntrinsics};
+use crate::costmap::Costmap2D;
+use crate::frame::SemanticImage;
+use crate::voxel_map::VoxelMap;
+
+/// How serious an event is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventLevel {
+    /// Routine.
+    Info,
+    /// The robot needs help or a guard refused something.
+    Warning,
+}
+
+/// Receives every stage of the pipeline, frame by frame.
+pub trait LogSink {
+    /// The frame about to be reported: its index and time, seconds.
+    fn set_time(&mut self, _frame: u64, _seconds: f64) {}
+
+    /// The camera's intrinsics and pose.
+    fn camera(&mut self, _intrinsics: &PinholeIntrinsics, _t_map_camera: &Isometry3<f64>) {}
+
+    /// The colour image, row-major sRGB.
+    fn rgb(&mut self, _width: u32, _height: u32, _rgb: &[[u8; 3]]) {}
+
+    /// The registered depth image.
+    fn depth(&mut self, _depth: &DepthImage) {}
+
+    /// The scene model's output: classes and traversability.
+    fn semantics(&mut self, _semantics: &SemanticImage) {}
+
+    /// A detected hand keypoint, pixels.
+    fn hand_keypoint(&mut self, _u: f64, _v: f64, _confidence: f64) {}
+
+    /// The voxel map after fusing a frame; `changed` are the columns
+    /// (x, y keys) whose voxels changed since the previous call.
+    fn voxels(&mut self, _map: &VoxelMap, _changed: &[(i32, i32)]) {}
+
+    /// The combined costmap.
+    fn costmap(&mut self, _costmap: &Costmap2D) {}
+
+    /// The robot's base pose and its footprint `[length, width]`, metres.
+    fn robot(&mut self, _t_map_base: &Isometry3<f64>, _footprint: [f64; 2]) {}
+
+    /// The planned path, map frame.
+    fn path(&mut self, _waypoints: &[(f64, f64)]) {}
+
+    /// Something happened: a stuck moment, a refinement decision.
+    fn event(&mut self, _level: EventLevel, _text: &str) {}
+
+    /// How long a stage took, milliseconds.
+    fn timing(&mut self, _stage: &str, _ms: f64) {}
+}
+
+/// The sink that ignores everything.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NullSink;
+
+impl LogSink for NullSink {}
