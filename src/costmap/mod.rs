@@ -279,6 +279,27 @@ impl Costmap2D {
         }
     }
 
+    /// The grid as a picture for people: RGB bytes row by row, top row =
+    /// highest y; white free, green passable, pink to red rising cost, red
+    /// inscribed, black lethal, grey unknown.
+    pub fn to_rgb(&self) -> Vec<u8> {
+        let g = &self.geometry;
+        let mut out = Vec::with_capacity(g.len() * 3);
+        for row in 0..g.height {
+            for i in 0..g.width {
+                out.extend(match self.cost(i, g.height - 1 - row) {
+                    FREE_SPACE => [255, 255, 255],
+                    NO_INFORMATION => [128, 128, 128],
+                    LETHAL_OBSTACLE => [0, 0, 0],
+                    INSCRIBED_INFLATED_OBSTACLE => [200, 60, 60],
+                    c if c <= 60 => [150, 220, 150],
+                    c => [255, 255 - c, 255 - c],
+                });
+            }
+        }
+        out
+    }
+
     /// The grid as a `nav_msgs/OccupancyGrid` would carry it, through
     /// nav2's translation table (0 → 0, 1..252 → 1..98, 253 → 99, 254 → 100,
     /// 255 → −1).

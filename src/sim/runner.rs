@@ -19,8 +19,8 @@ use super::scenario::{ModelSpec, Scenario};
 use super::{SimError, World};
 use crate::camera::PinholeIntrinsics;
 use crate::costmap::{
-    Costmap2D, CostmapGeometry, FREE_SPACE, INSCRIBED_INFLATED_OBSTACLE, InflationConfig, InflationLayer,
-    LETHAL_OBSTACLE, LayeredCostmap, NO_INFORMATION, PlantLayer, StaticLayer,
+    Costmap2D, CostmapGeometry, FREE_SPACE, InflationConfig, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap,
+    NO_INFORMATION, PlantLayer, StaticLayer,
 };
 use crate::frame::Frame;
 use crate::log_sink::{EventLevel, LogSink, NullSink};
@@ -562,17 +562,7 @@ pub fn write_costmap_png(
     robot: [f64; 2],
 ) -> Result<PathBuf, SimError> {
     let g = costmap.geometry();
-    let mut img = image::RgbImage::from_fn(g.width, g.height, |i, row| {
-        let c = costmap.cost(i, g.height - 1 - row);
-        image::Rgb(match c {
-            FREE_SPACE => [255, 255, 255],
-            NO_INFORMATION => [128, 128, 128],
-            LETHAL_OBSTACLE => [0, 0, 0],
-            INSCRIBED_INFLATED_OBSTACLE => [200, 60, 60],
-            c if c <= 60 => [150, 220, 150],
-            c => [255, 255 - c, 255 - c],
-        })
-    });
+    let mut img = image::RgbImage::from_raw(g.width, g.height, costmap.to_rgb()).expect("3 bytes per cell");
     let mut mark = |x: f64, y: f64, colour: [u8; 3]| {
         if let Some((i, j)) = g.world_to_cell(x, y) {
             img.put_pixel(i, g.height - 1 - j, image::Rgb(colour));

@@ -19,7 +19,7 @@
 use std::collections::BTreeSet;
 
 use plantnav::camera::{DepthImage, PinholeIntrinsics};
-use plantnav::costmap::{Costmap2D, FREE_SPACE, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION};
+use plantnav::costmap::Costmap2D;
 use plantnav::frame::{NUM_CLASSES, SemanticClass, SemanticImage};
 use plantnav::log_sink::{EventLevel, LogSink};
 use plantnav::voxel_map::VoxelMap;
@@ -128,26 +128,6 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
         ])
         .into(),
     ]))
-}
-
-/// The costmap as RGB pixels, top row = highest y (white free, green
-/// passable, red inflated, black lethal, grey unknown).
-pub fn costmap_rgb(costmap: &Costmap2D) -> Vec<u8> {
-    let g = costmap.geometry();
-    let mut out = Vec::with_capacity(g.len() * 3);
-    for row in 0..g.height {
-        for i in 0..g.width {
-            out.extend(match costmap.cost(i, g.height - 1 - row) {
-                FREE_SPACE => [255, 255, 255],
-                NO_INFORMATION => [128, 128, 128],
-                LETHAL_OBSTACLE => [0, 0, 0],
-                INSCRIBED_INFLATED_OBSTACLE => [200, 60, 60],
-                c if c <= 60 => [150, 220, 150],
-                c => [255, 255 - c, 255 - c],
-            });
-        }
-    }
-    out
 }
 
 fn quat(q: &nalgebra::UnitQuaternion<f64>) -> rerun::Quaternion {
@@ -277,7 +257,7 @@ impl LogSink for RerunSink {
 
     fn costmap(&mut self, costmap: &Costmap2D) {
         let g = costmap.geometry();
-        let rgb = costmap_rgb(costmap);
+        let rgb = costmap.to_rgb();
         let image = rerun::Image::from_rgb24(rgb, [g.width, g.height]);
         let r = self.rec.log("costmap", &image);
         self.report(r);
