@@ -27,7 +27,8 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    let options = RunOptions { output_dir: Some(args.out), max_steps: args.max_steps, trace: args.trace };
+    let options =
+        RunOptions { output_dir: Some(args.out), max_steps: args.max_steps, trace: args.trace, head_out: None };
     match run_file(&args.scenario, &options) {
         Ok((scenario, report)) => {
             print!("{report}");

@@ -47,10 +47,16 @@ pub mod atomic_file;
 pub mod camera;
 pub mod costmap;
 pub mod frame;
+pub mod head;
+pub mod imprint;
+pub mod keyframes;
 pub mod log_sink;
 pub mod planner;
+pub mod refine;
+pub mod scene_model;
 pub mod sim;
 pub mod synthetic;
+pub mod touch;
 pub mod voxel_map;
 
 /// The README's code runs as a doctest, so it cannot rot.

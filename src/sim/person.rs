@@ -47,16 +47,7 @@ fn default_pixel_noise() -> f64 {
     2.0
 }
 
-/// What a pose detector reports about the right hand.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HandKeypoint {
-    /// Column, pixels (continuous).
-    pub u: f64,
-    /// Row, pixels.
-    pub v: f64,
-    /// Detector confidence, 0..1.
-    pub confidence: f64,
-}
+pub use crate::touch::HandKeypoint;
 
 /// The person's state.
 #[derive(Debug, Clone)]
@@ -66,6 +57,7 @@ pub struct Person {
     next_touch: usize,
     dwell_left: f64,
     active: bool,
+    leaving: bool,
 }
 
 impl Person {
@@ -87,12 +79,21 @@ impl Person {
             next_touch: 0,
             dwell_left: 0.0,
             active,
+            leaving: false,
         })
     }
 
     /// Starts the walk (when the robot asks for help).
     pub fn call(&mut self) {
         self.active = true;
+    }
+
+    /// The robot's way is clear: skip the remaining touches and walk back
+    /// to the start, out of the robot's way.
+    pub fn dismiss(&mut self) {
+        self.next_touch = self.spec.touch.len();
+        self.dwell_left = 0.0;
+        self.leaving = true;
     }
 
     /// The part being touched now, if the hand is on it.
@@ -114,6 +115,14 @@ impl Person {
     /// Advances `dt` seconds: walk to within arm's reach of the next part
     /// (standing 0.45 m from it), touch it for `dwell` seconds, go on.
     pub fn step(&mut self, dt: f64) {
+        if self.leaving {
+            let home = Vector3::new(self.spec.start[0] - self.position.x, self.spec.start[1] - self.position.y, 0.0);
+            let dist = home.norm();
+            if dist > 1e-6 {
+                self.position += home / dist * (self.spec.speed * dt).min(dist);
+            }
+            return;
+        }
         if !self.active || self.done() {
             return;
         }
@@ -167,6 +176,6 @@ impl Person {
         let (du, dv) = (noise.sample(&mut rng), noise.sample(&mut rng));
         // Farther hands are smaller and less certain.
         let confidence = (0.95 - 0.05 * p_c.z).clamp(0.3, 0.95);
-        Some(HandKeypoint { u: u + du, v: v + dv, confidence })
+        Some(HandKeypoint { u: u + du, v: v + dv, confidence: confidence as f32 })
     }
 }

@@ -2,16 +2,19 @@
 //! voxel map → costmap → planner → controller → robot, with stuck
 //! detection, the person's touches, per-stage timings and a report.
 //!
-//! Online refinement (the touch turning into a new head row) arrives with
-//! the refinement module; until then the runner detects and reports the
-//! stuck moment, lets the person touch, and records the hand keypoints a
-//! refinement would use.
+//! Frames are labelled by the oracle ([`run`], [`run_with_sink`]) or by a
+//! real [`SceneModel`] with its [`CosineHead`] ([`run_with_model`]). With a
+//! model, a stuck robot calls the person; the frames in which the touching
+//! hand is detected mark the touched voxels and feed the [`Refiner`], which
+//! imprints a plant row, guards it, and replays the cached keyframes; the
+//! planner then runs on the updated costmap at once.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use nalgebra::Point3;
 
+use super::oracle::OracleModel;
 use super::person::Person;
 use super::render::{CameraRig, RenderedFrame, Renderer};
 use super::robot::{Robot, follow};
@@ -22,9 +25,14 @@ use crate::costmap::{
     Costmap2D, CostmapGeometry, FREE_SPACE, InflationConfig, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap,
     NO_INFORMATION, PlantLayer, StaticLayer,
 };
-use crate::frame::Frame;
+use crate::frame::{Frame, SemanticClass};
+use crate::head::CosineHead;
+use crate::imprint::ImprintError;
+use crate::keyframes::Keyframe;
 use crate::log_sink::{EventLevel, LogSink, NullSink};
 use crate::planner::{PlanOutcome, Planner, PlannerConfig};
+use crate::refine::{RefineError, RefineReport, Refiner};
+use crate::scene_model::{RgbImage, SceneModel};
 use crate::voxel_map::{VoxelMap, VoxelMapConfig};
 
 /// Why the robot is stuck.
@@ -87,8 +95,16 @@ pub struct Report {
     pub path_at_end: bool,
     /// Stuck moments.
     pub stuck_events: Vec<StuckEvent>,
-    /// Refinements applied (none until the refinement module lands).
+    /// Refinements that added a row to the head.
     pub refinements: usize,
+    /// Touch frame sets whose interacted pixels were all plant already.
+    pub touches_already_plant: usize,
+    /// Every refinement attempt, in order.
+    pub refine_reports: Vec<RefineReport>,
+    /// After each refinement attempt: the refined head against the ground truth of that frame.
+    pub refine_checks: Vec<TruthCheck>,
+    /// After each refinement attempt: whether the planner found a path at once.
+    pub path_after_refinement: Vec<bool>,
     /// Frames in which the person's hand was detected while touching.
     pub touch_keypoints: usize,
     /// `stay_lethal` points that a planned path crossed.
@@ -152,7 +168,17 @@ impl std::fmt::Display for Report {
                 s.blocking_points.iter().take(3).map(|p| format!("({:.2}, {:.2})", p[0], p[1])).collect::<Vec<_>>()
             )?;
         }
-        writeln!(f, "  refinements: {} (online refinement is not in this build yet)", self.refinements)?;
+        writeln!(
+            f,
+            "  refinements: {} rows imprinted in {} attempts; {} touch sets already plant",
+            self.refinements,
+            self.refine_reports.len(),
+            self.touches_already_plant
+        )?;
+        for ((r, path), c) in self.refine_reports.iter().zip(&self.path_after_refinement).zip(&self.refine_checks) {
+            writeln!(f, "  {}; path at once: {path}", describe_refinement(r))?;
+            writeln!(f, "    against the ground truth of that frame: {c}")?;
+        }
         writeln!(f, "  frames with the touching hand detected: {}", self.touch_keypoints)?;
         for (p, ok) in &self.stay_lethal {
             writeln!(
@@ -185,6 +211,8 @@ pub struct RunOptions {
     pub max_steps: Option<usize>,
     /// Print the robot's state every step to stderr.
     pub trace: bool,
+    /// Save the refined head here (atomically) after every refinement.
+    pub head_out: Option<PathBuf>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -203,11 +231,58 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError
     run_with_sink(scenario, options, &mut NullSink)
 }
 
-/// Runs a loaded scenario, reporting every stage of every step to `sink`.
+/// Runs a loaded oracle-labelled scenario, reporting every stage of every step to `sink`.
 pub fn run_with_sink(scenario: &Scenario, options: &RunOptions, sink: &mut dyn LogSink) -> Result<Report, SimError> {
+    match &scenario.spec.model {
+        ModelSpec::Oracle(oracle) => run_inner(scenario, options, sink, Labeller::Oracle(oracle)),
+        ModelSpec::Network(_) => Err(SimError::Invalid {
+            field: "model".into(),
+            message: "a network scenario needs a scene model: run it with run_with_model (plantnav-ort)".into(),
+        }),
+    }
+}
+
+/// Runs a loaded scenario with `model` and `head` labelling the frames,
+/// refining the head online when the person touches plants (with the
+/// scenario's `model.refine` settings, or the defaults for an oracle
+/// scenario).
+pub fn run_with_model(
+    scenario: &Scenario,
+    options: &RunOptions,
+    sink: &mut dyn LogSink,
+    model: &mut dyn SceneModel,
+    head: CosineHead,
+) -> Result<Report, SimError> {
+    // An oracle scenario run with a model refines with the default settings.
+    let refine = match &scenario.spec.model {
+        ModelSpec::Network(spec) => spec.refine,
+        ModelSpec::Oracle(_) => Default::default(),
+    };
+    if model.feature_dim() != head.dim() {
+        return Err(SimError::Pipeline(format!(
+            "the model's features have D = {}, the head's D = {}",
+            model.feature_dim(),
+            head.dim()
+        )));
+    }
+    let refiner = Refiner::new(head, refine).map_err(|e| SimError::Pipeline(e.to_string()))?;
+    run_inner(scenario, options, sink, Labeller::Network { model, refiner })
+}
+
+/// Who labels the frames.
+enum Labeller<'a> {
+    Oracle(&'a OracleModel),
+    Network { model: &'a mut dyn SceneModel, refiner: Refiner },
+}
+
+fn run_inner(
+    scenario: &Scenario,
+    options: &RunOptions,
+    sink: &mut dyn LogSink,
+    mut labeller: Labeller,
+) -> Result<Report, SimError> {
     let s = &scenario.spec;
     let world = scenario.world.build()?;
-    let ModelSpec::Oracle(oracle) = &s.model;
     let k = PinholeIntrinsics::from_fov(s.camera.hfov_deg.to_radians(), s.camera.width, s.camera.height)
         .map_err(|e| SimError::Invalid { field: "camera".into(), message: e.to_string() })?;
     let renderer = Renderer { noise: s.noise, lighting: s.lighting, seed: s.seed };
@@ -264,6 +339,10 @@ pub fn run_with_sink(scenario: &Scenario, options: &RunOptions, sink: &mut dyn L
         path_at_end: false,
         stuck_events: Vec::new(),
         refinements: 0,
+        touches_already_plant: 0,
+        refine_reports: Vec::new(),
+        refine_checks: Vec::new(),
+        path_after_refinement: Vec::new(),
         touch_keypoints: 0,
         planned_through: Vec::new(),
         stay_lethal: Vec::new(),
@@ -309,11 +388,34 @@ pub fn run_with_sink(scenario: &Scenario, options: &RunOptions, sink: &mut dyn L
             });
         }
         let clock = Instant::now();
-        let semantics = oracle.predict(&rendered, step as u64).map_err(|e| pipeline(&e))?;
+        let (frame, keyframe) = match &mut labeller {
+            Labeller::Oracle(oracle) => {
+                let semantics = oracle.predict(&rendered, step as u64).map_err(|e| pipeline(&e))?;
+                let frame = Frame {
+                    depth: rendered.depth.clone(),
+                    intrinsics: k,
+                    t_map_camera: rig.t_map_camera,
+                    semantics,
+                    stamp: t,
+                };
+                (frame, None)
+            }
+            Labeller::Network { model, refiner } => {
+                let rgb =
+                    RgbImage::new(rendered.width, rendered.height, rendered.rgb.clone()).map_err(|e| pipeline(&e))?;
+                let output = model.infer(&rgb).map_err(|e| pipeline(&e))?;
+                let keyframe = Keyframe {
+                    output,
+                    depth: rendered.depth.clone(),
+                    intrinsics: k,
+                    t_map_camera: rig.t_map_camera,
+                    stamp: t,
+                };
+                (refiner.observe(keyframe.clone()).map_err(|e| pipeline(&e))?, Some(keyframe))
+            }
+        };
         times[1].push(clock.elapsed().as_secs_f64() * 1e3);
-        sink.semantics(&semantics);
-        let frame =
-            Frame { depth: rendered.depth.clone(), intrinsics: k, t_map_camera: rig.t_map_camera, semantics, stamp: t };
+        sink.semantics(&frame.semantics);
         let clock = Instant::now();
         map.integrate(&frame).map_err(|e| pipeline(&e))?;
         times[2].push(clock.elapsed().as_secs_f64() * 1e3);
@@ -328,9 +430,52 @@ pub fn run_with_sink(scenario: &Scenario, options: &RunOptions, sink: &mut dyn L
         if let Some(p) = &person
             && let Some(hand) = p.detect_hand(world_now, &rig, step as u64)
         {
-            sink.hand_keypoint(hand.u, hand.v, hand.confidence);
+            sink.hand_keypoint(hand.u, hand.v, f64::from(hand.confidence));
             if p.touching().is_some() {
                 report.touch_keypoints += 1;
+                if let (Labeller::Network { refiner, .. }, Some(kf)) = (&mut labeller, &keyframe) {
+                    refiner.touch(&mut map, &hand, kf).map_err(|e| pipeline(&e))?;
+                    if refiner.ready() {
+                        match refiner.refine(&mut map) {
+                            Ok(r) => {
+                                let open = after_refinement(
+                                    &r,
+                                    &mut map,
+                                    &mut costmap,
+                                    sink,
+                                    &planner,
+                                    fixed.as_ref(),
+                                    (robot.x, robot.y),
+                                    goal,
+                                    t,
+                                );
+                                if open && let Some(p) = &mut person {
+                                    p.dismiss();
+                                }
+                                if r.row.is_some() {
+                                    report.refinements += 1;
+                                    stuck = false;
+                                    (best_remaining, best_time) = (f64::INFINITY, t);
+                                    if let Some(path) = &options.head_out {
+                                        save_head(refiner, path)?;
+                                    }
+                                }
+                                report.refine_checks.push(check_against_truth(refiner.head(), kf, &rendered));
+                                report.refine_reports.push(r);
+                                report.path_after_refinement.push(open);
+                            }
+                            // The touched pixels are already plant: nothing to learn from them.
+                            Err(RefineError::Imprint(ImprintError::EmptyMask(_))) => {
+                                sink.event(
+                                    EventLevel::Info,
+                                    &format!("t {t:.1} s: the touched pixels are already plant; no row imprinted"),
+                                );
+                                report.touches_already_plant += 1;
+                            }
+                            Err(e) => return Err(pipeline(&e)),
+                        }
+                    }
+                }
             }
         }
 
@@ -421,8 +566,8 @@ pub fn run_with_sink(scenario: &Scenario, options: &RunOptions, sink: &mut dyn L
                 p.call();
             }
         }
-        // Without refinement a stuck robot waits only while someone still touches plants.
-        if stuck && person.as_ref().is_none_or(|p| p.done()) && report.refinements == 0 {
+        // A stuck robot waits only while someone still touches plants.
+        if stuck && person.as_ref().is_none_or(|p| p.done()) {
             break;
         }
     }
@@ -479,6 +624,92 @@ pub fn run_file_with_sink(
     let scenario = Scenario::load(path)?;
     let report = run_with_sink(&scenario, options, sink)?;
     Ok((scenario, report))
+}
+
+/// How a head labels one rendered frame, by ground-truth class: the share of
+/// each class's pixels it calls plant (feature pixels read by nearest).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TruthCheck {
+    /// Plant pixels called plant (recall).
+    pub plant_as_plant: f64,
+    /// Artificial-object pixels called plant: real obstacles made passable.
+    pub obstacle_as_plant: f64,
+    /// Ground pixels called plant.
+    pub ground_as_plant: f64,
+}
+
+impl std::fmt::Display for TruthCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "plant called plant {:.1} %, artificial objects called plant {:.1} %, ground called plant {:.1} %",
+            self.plant_as_plant * 100.0,
+            self.obstacle_as_plant * 100.0,
+            self.ground_as_plant * 100.0
+        )
+    }
+}
+
+/// [`TruthCheck`] of `head` on a keyframe's features against the rendered ground truth.
+pub fn check_against_truth(head: &CosineHead, k: &Keyframe, truth: &RenderedFrame) -> TruthCheck {
+    let fw = k.output.features.width();
+    let stride = (truth.width / fw).max(1);
+    let (mut plant, mut total) = ([0usize; 3], [0usize; 3]);
+    for (i, &label) in truth.labels.iter().enumerate() {
+        let Some(c) = SemanticClass::from_index(label as usize) else { continue };
+        let (col, row) = (i as u32 % truth.width / stride, i as u32 / truth.width / stride);
+        let p = head.predict(k.output.features.pixel((row * fw + col) as usize)).probs;
+        total[c as usize] += 1;
+        plant[c as usize] += usize::from(p[0] >= p[1] && p[0] >= p[2]);
+    }
+    let share = |c: usize| plant[c] as f64 / total[c].max(1) as f64;
+    TruthCheck { plant_as_plant: share(0), obstacle_as_plant: share(1), ground_as_plant: share(2) }
+}
+
+/// Updates the costmap after a refinement and checks for a path at once.
+#[allow(clippy::too_many_arguments)]
+fn after_refinement(
+    r: &RefineReport,
+    map: &mut VoxelMap,
+    costmap: &mut LayeredCostmap,
+    sink: &mut dyn LogSink,
+    planner: &Planner,
+    fixed: Option<&Costmap2D>,
+    from: (f64, f64),
+    goal: (f64, f64),
+    t: f64,
+) -> bool {
+    let changed = map.take_dirty_columns();
+    costmap.update_columns(map, &changed);
+    sink.voxels(map, &changed);
+    sink.costmap(costmap.master());
+    let open = planner.plan_with_fixed(costmap.master(), fixed, from, goal).map(|o| o.is_path()).unwrap_or(false);
+    sink.event(EventLevel::Info, &format!("t {t:.1} s: {}; path at once: {open}", describe_refinement(r)));
+    open
+}
+
+fn save_head(refiner: &Refiner, path: &Path) -> Result<(), SimError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    }
+    refiner.save_head(path).map_err(|e| SimError::Pipeline(e.to_string()))
+}
+
+/// One line about a refinement.
+pub fn describe_refinement(r: &RefineReport) -> String {
+    format!(
+        "{} from {} touch frames ({} interacted pixels, training weight {:.0}): {}; imprint {:.1} ms, guard {:.1} ms, replay of {} keyframes ({} voxels) {:.1} ms",
+        r.method.name(),
+        r.frames,
+        r.interaction_pixels,
+        r.training_weight,
+        r.guard,
+        r.imprint_ms,
+        r.guard_ms,
+        r.replayed_frames,
+        r.replayed_voxels,
+        r.replay_ms
+    )
 }
 
 /// One line about a stuck moment.

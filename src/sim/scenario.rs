@@ -12,6 +12,7 @@ use super::render::{Lighting, SensorNoise};
 use super::robot::RobotSpec;
 use super::{SimError, WorldSpec};
 use crate::costmap::{InflationConfig, PlantLayerConfig};
+use crate::refine::RefineConfig;
 
 /// Where the robot starts and where it must go.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -57,6 +58,17 @@ impl Default for CameraSpec {
 pub enum ModelSpec {
     /// Ground truth with configurable confusion.
     Oracle(OracleModel),
+    /// The trained network, run by a [`SceneModel`](crate::scene_model::SceneModel)
+    /// the caller supplies (plantnav-ort), with online refinement.
+    Network(NetworkSpec),
+}
+
+/// Settings of a network-labelled scenario.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkSpec {
+    /// How touches refine the model.
+    pub refine: RefineConfig,
 }
 
 /// The costmap the robot plans on.
@@ -218,6 +230,7 @@ impl Scenario {
         s.noise.validate()?;
         match &s.model {
             ModelSpec::Oracle(o) => o.validate()?,
+            ModelSpec::Network(n) => n.refine.validate().map_err(|e| invalid("model.refine", e.to_string()))?,
         }
         if let ModelSpec::Oracle(o) = &s.model
             && (!s.camera.width.is_multiple_of(o.stride) || !s.camera.height.is_multiple_of(o.stride))

@@ -29,11 +29,12 @@ pub struct IntegrationStats {
     pub voxels_removed: usize,
 }
 
-#[derive(Debug, Clone, Copy)]
-struct HitSum {
-    probs: [f32; NUM_CLASSES],
-    traversability: f32,
-    count: u32,
+/// The observations of one frame that fell into one voxel, summed.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct HitSum {
+    pub(super) probs: [f32; NUM_CLASSES],
+    pub(super) traversability: f32,
+    pub(super) count: u32,
 }
 
 /// Buffers reused from frame to frame so integration does not allocate.
@@ -55,7 +56,7 @@ pub(super) struct Scratch {
 /// `threshold` (1/m). Inverse depth, because on a plane it is affine in the
 /// pixel coordinates: a floor seen at a grazing angle changes smoothly in
 /// it (about 0.01 m⁻¹ a pixel at 320 × 240) where depth itself jumps.
-fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, margin: u32, out: &mut Vec<bool>) {
+pub(super) fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, margin: u32, out: &mut Vec<bool>) {
     let (w, h) = (depth.width() as usize, depth.height() as usize);
     out.clear();
     out.resize(w * h, false);

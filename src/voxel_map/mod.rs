@@ -11,6 +11,7 @@ mod clearing;
 mod integrate;
 mod key;
 mod raycast;
+mod replay;
 mod voxel;
 
 pub use clearing::ClearingMethod;

@@ -170,6 +170,13 @@ impl Voxel {
         }
     }
 
+    /// Forgets the class and traversability evidence (back to the prior),
+    /// keeping occupancy: used when the frames behind it are replayed.
+    pub fn reset_semantics(&mut self) {
+        self.class_log = [0.0; NUM_CLASSES];
+        self.traversability_log_odds = 0.0;
+    }
+
     /// Log-odds update of traversability with an observed probability `p`:
     /// `L ← clamp(L + logit(p), ±logit(1 − c))`.
     pub fn fuse_traversability(&mut self, p: f64, model: &SensorModel) {

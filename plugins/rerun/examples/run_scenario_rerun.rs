@@ -45,7 +45,7 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
-    let options = RunOptions { output_dir: Some(args.out), max_steps: args.max_steps, trace: false };
+    let options = RunOptions { output_dir: Some(args.out), max_steps: args.max_steps, ..Default::default() };
     let result = match &mut sink {
         Some(s) => run_file_with_sink(&args.scenario, &options, s as &mut dyn LogSink),
         None => run_file_with_sink(&args.scenario, &options, &mut NullSink),

@@ -1,0 +1,463 @@
+//! Online refinement: touch frames → masks → imprinting → safety guard →
+//! replay. DESIGN.md steps 6–8.
+//!
+//! The [`Refiner`] owns the cosine head and the keyframe cache. The caller
+//! feeds it every frame ([`Refiner::observe`]); while a person touches the
+//! blocking plants it marks the touched voxels and collects touch frames
+//! ([`Refiner::touch`]); once `frames` of them have a non-empty interaction
+//! mask, [`Refiner::refine`] builds the training masks, imprints a row,
+//! checks it against the guard and replays the cached keyframes through the
+//! new head, so the costmap clears at once.
+//!
+//! **Masks.** A touch frame's interaction mask marks the depth pixels whose
+//! voxel is interacted. The masks of the `frames` touch frames are OR-ed
+//! (the robot is stopped, so they share a viewpoint, and OR-ing fills
+//! depth holes). [`MaskMode::FalseNegatives`] (default, the paper's stated
+//! intent) then removes the pixels the current head already calls plant;
+//! [`MaskMode::PredictedPlant`] keeps only those (the other reading).
+//!
+//! **Guard.** A new row must not turn real obstacles passable. On the
+//! cached keyframes it counts the feature pixels *outside* the interaction
+//! region (coverage 0) that the row would turn from non-plant into plant.
+//! When that share exceeds `guard.max_outside_change`, the row is narrowed
+//! with a `min_cos` threshold (the smallest quantile of the masked pixels'
+//! cosines that brings the share under the bound), or rejected when no
+//! threshold does. Every decision is reported.
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::frame::{Frame, SemanticClass, SemanticImage};
+use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, dot};
+use crate::imprint::{ImprintError, ImprintMethod, ImprintPair, imprint};
+use crate::keyframes::{Keyframe, KeyframeCache};
+use crate::touch::{HandKeypoint, TouchConfig, coverage, interaction_mask, mark_touch};
+use crate::voxel_map::{VoxelMap, VoxelMapError};
+
+/// Which pixels of the interaction mask train the new row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MaskMode {
+    /// Interacted pixels the model does *not* call plant: the false negatives.
+    #[default]
+    FalseNegatives,
+    /// Interacted pixels the model already calls plant.
+    PredictedPlant,
+}
+
+/// The safety guard's bound.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuardConfig {
+    /// Largest share of feature pixels outside the interaction region that a
+    /// new row may turn into plant, over the cached keyframes.
+    pub max_outside_change: f64,
+    /// Try narrowing the row (a `min_cos` threshold) before rejecting it.
+    pub narrow: bool,
+}
+
+impl Default for GuardConfig {
+    fn default() -> Self {
+        Self { max_outside_change: 0.15, narrow: true }
+    }
+}
+
+/// How refinement runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefineConfig {
+    /// WI-RAP (default) or WI-MAP.
+    pub method: ImprintMethod,
+    /// Touch frames per imprint (their masks are OR-ed).
+    pub frames: usize,
+    /// Which reading of the training mask.
+    pub mask_mode: MaskMode,
+    /// Keyframes cached for replay and for the guard.
+    pub keyframes: usize,
+    /// Lifting and marking touches.
+    pub touch: TouchConfig,
+    /// The safety guard.
+    pub guard: GuardConfig,
+    /// Traversability of the pixels an imprinted row wins, at least: the
+    /// touch showed the robot may push through these plants.
+    pub touched_traversability: f32,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self {
+            method: ImprintMethod::Rap,
+            frames: 5,
+            mask_mode: MaskMode::FalseNegatives,
+            keyframes: 10,
+            touch: TouchConfig::default(),
+            guard: GuardConfig::default(),
+            touched_traversability: 0.9,
+        }
+    }
+}
+
+impl RefineConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), RefineError> {
+        self.touch.validate().map_err(RefineError::Config)?;
+        if self.frames == 0 || self.keyframes == 0 {
+            return Err(RefineError::Config("frames and keyframes must be >= 1".into()));
+        }
+        if !(0.0..=1.0).contains(&self.touched_traversability) {
+            return Err(RefineError::Config(format!(
+                "touched_traversability {} must lie in [0, 1]",
+                self.touched_traversability
+            )));
+        }
+        let g = self.guard.max_outside_change;
+        if !(g.is_finite() && (0.0..=1.0).contains(&g)) {
+            return Err(RefineError::Config(format!("guard.max_outside_change {g} must lie in [0, 1]")));
+        }
+        Ok(())
+    }
+}
+
+/// Why refinement failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RefineError {
+    /// A configuration value is out of range.
+    #[error("refinement config: {0}")]
+    Config(String),
+    /// Imprinting failed (empty mask, zero weight, D mismatch).
+    #[error(transparent)]
+    Imprint(#[from] ImprintError),
+    /// The head rejected the row or its file.
+    #[error(transparent)]
+    Head(#[from] HeadError),
+    /// The voxel map rejected a frame.
+    #[error(transparent)]
+    Map(#[from] VoxelMapError),
+    /// Not enough touch frames yet.
+    #[error("{have} touch frames with an interaction mask, {need} needed")]
+    NotReady {
+        /// Collected.
+        have: usize,
+        /// Needed.
+        need: usize,
+    },
+}
+
+/// What the guard decided about a new row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GuardDecision {
+    /// Within the bound as imprinted.
+    Accepted {
+        /// Share of outside pixels turned into plant.
+        outside_change: f64,
+    },
+    /// Narrowed by a `min_cos` threshold.
+    Narrowed {
+        /// The threshold.
+        min_cos: f32,
+        /// Share before narrowing.
+        before: f64,
+        /// Share after.
+        after: f64,
+    },
+    /// Not added.
+    Rejected {
+        /// Share of outside pixels it would have turned into plant.
+        outside_change: f64,
+    },
+}
+
+impl std::fmt::Display for GuardDecision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GuardDecision::Accepted { outside_change } => {
+                write!(f, "accepted ({:.1} % of outside pixels become plant)", outside_change * 100.0)
+            }
+            GuardDecision::Narrowed { min_cos, before, after } => write!(
+                f,
+                "narrowed to cos >= {min_cos:.3} ({:.1} % -> {:.1} % of outside pixels become plant)",
+                before * 100.0,
+                after * 100.0
+            ),
+            GuardDecision::Rejected { outside_change } => {
+                write!(f, "rejected ({:.1} % of outside pixels would become plant)", outside_change * 100.0)
+            }
+        }
+    }
+}
+
+/// What one refinement did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefineReport {
+    /// WI-RAP or WI-MAP.
+    pub method: ImprintMethod,
+    /// Touch frames used.
+    pub frames: usize,
+    /// Depth pixels in the OR-ed interaction mask.
+    pub interaction_pixels: usize,
+    /// Sum of the training masks' weights at feature resolution, all frames.
+    pub training_weight: f64,
+    /// The guard's decision.
+    pub guard: GuardDecision,
+    /// Index of the new row (`None` when rejected).
+    pub row: Option<usize>,
+    /// Keyframes replayed.
+    pub replayed_frames: usize,
+    /// Voxels whose semantics were rebuilt.
+    pub replayed_voxels: usize,
+    /// Building masks and imprinting, milliseconds.
+    pub imprint_ms: f64,
+    /// The guard, milliseconds.
+    pub guard_ms: f64,
+    /// Replay, milliseconds.
+    pub replay_ms: f64,
+}
+
+struct TouchFrame {
+    keyframe: Keyframe,
+    mask: Vec<bool>,
+}
+
+/// The online refinement state: the head, the cache, the touch frames.
+pub struct Refiner {
+    config: RefineConfig,
+    head: CosineHead,
+    cache: KeyframeCache,
+    touches: Vec<TouchFrame>,
+}
+
+impl std::fmt::Debug for Refiner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Refiner")
+            .field("config", &self.config)
+            .field("rows", &self.head.rows().len())
+            .field("keyframes", &self.cache.len())
+            .field("touch_frames", &self.touches.len())
+            .finish()
+    }
+}
+
+/// The frame the voxel map fuses for a keyframe under `head`.
+pub fn frame_for(head: &CosineHead, k: &Keyframe) -> Result<Frame, HeadError> {
+    Ok(Frame {
+        depth: k.depth.clone(),
+        intrinsics: k.intrinsics,
+        t_map_camera: k.t_map_camera,
+        semantics: head.semantic_image(&k.output)?,
+        stamp: k.stamp,
+    })
+}
+
+fn stride_of(k: &Keyframe) -> u32 {
+    (k.depth.width() / k.output.features.width()).max(1)
+}
+
+impl Refiner {
+    /// A refiner over a base (or previously refined) head.
+    pub fn new(head: CosineHead, config: RefineConfig) -> Result<Self, RefineError> {
+        config.validate()?;
+        Ok(Self { config, head, cache: KeyframeCache::new(config.keyframes), touches: Vec::new() })
+    }
+
+    /// The current head.
+    pub fn head(&self) -> &CosineHead {
+        &self.head
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RefineConfig {
+        &self.config
+    }
+
+    /// The keyframe cache.
+    pub fn cache(&self) -> &KeyframeCache {
+        &self.cache
+    }
+
+    /// The semantic image of a keyframe under the current head.
+    pub fn semantics(&self, k: &Keyframe) -> Result<SemanticImage, HeadError> {
+        self.head.semantic_image(&k.output)
+    }
+
+    /// Caches a frame for replay and returns the frame to fuse.
+    pub fn observe(&mut self, k: Keyframe) -> Result<Frame, HeadError> {
+        let frame = frame_for(&self.head, &k)?;
+        self.cache.push(k);
+        Ok(frame)
+    }
+
+    /// A frame with the touching hand: marks the voxels around the hand
+    /// (when its depth is valid), then keeps the frame as a touch frame when
+    /// its interaction mask is not empty. Returns the mask's pixel count.
+    pub fn touch(&mut self, map: &mut VoxelMap, hand: &HandKeypoint, k: &Keyframe) -> Result<usize, RefineError> {
+        mark_touch(map, hand, &k.depth, &k.intrinsics, &k.t_map_camera, &self.config.touch, k.stamp)?;
+        let mask = interaction_mask(map, &k.depth, &k.intrinsics, &k.t_map_camera);
+        let n = mask.iter().filter(|m| **m).count();
+        if n > 0 {
+            self.touches.push(TouchFrame { keyframe: k.clone(), mask });
+            if self.touches.len() > self.config.frames {
+                self.touches.remove(0);
+            }
+        }
+        Ok(n)
+    }
+
+    /// Whether enough touch frames are collected to refine.
+    pub fn ready(&self) -> bool {
+        self.touches.len() >= self.config.frames
+    }
+
+    /// Imprints a row from the touch frames, guards it, replays the cache
+    /// into `map`. The touch frames are used up either way.
+    pub fn refine(&mut self, map: &mut VoxelMap) -> Result<RefineReport, RefineError> {
+        if !self.ready() {
+            return Err(RefineError::NotReady { have: self.touches.len(), need: self.config.frames });
+        }
+        let clock = Instant::now();
+        let touches = std::mem::take(&mut self.touches);
+        let mut union = touches[0].mask.clone();
+        for t in &touches[1..] {
+            if t.mask.len() == union.len() {
+                for (u, m) in union.iter_mut().zip(&t.mask) {
+                    *u |= *m;
+                }
+            }
+        }
+        let interaction_pixels = union.iter().filter(|m| **m).count();
+        let masks: Vec<Vec<f32>> = touches
+            .iter()
+            .map(|t| {
+                let k = &t.keyframe;
+                let mut m = coverage(&union, k.depth.width(), k.depth.height(), stride_of(k));
+                for (w, x) in m.iter_mut().zip(k.output.features.pixels()) {
+                    let plant = self.is_plant(x);
+                    let keep = match self.config.mask_mode {
+                        MaskMode::FalseNegatives => !plant,
+                        MaskMode::PredictedPlant => plant,
+                    };
+                    if !keep {
+                        *w = 0.0;
+                    }
+                }
+                m
+            })
+            .collect();
+        let training_weight = masks.iter().flatten().map(|w| f64::from(*w)).sum();
+        let pairs: Vec<ImprintPair> = touches
+            .iter()
+            .zip(&masks)
+            .map(|(t, m)| ImprintPair { features: &t.keyframe.output.features, mask: m })
+            .collect();
+        let weight = imprint(self.config.method, &pairs)?;
+        self.head.check_dim(weight.len())?;
+        let imprint_ms = clock.elapsed().as_secs_f64() * 1e3;
+
+        let clock = Instant::now();
+        let masked_cos: Vec<f32> = pairs
+            .iter()
+            .flat_map(|p| p.features.pixels().zip(p.mask).filter(|(_, m)| **m > 0.0).map(|(x, _)| dot(&weight, x)))
+            .collect();
+        let guard = self.guard(map, &weight, masked_cos);
+        let guard_ms = clock.elapsed().as_secs_f64() * 1e3;
+
+        let row = match guard {
+            GuardDecision::Rejected { .. } => None,
+            GuardDecision::Accepted { .. } | GuardDecision::Narrowed { .. } => {
+                let min_cos = if let GuardDecision::Narrowed { min_cos, .. } = guard { Some(min_cos) } else { None };
+                Some(self.head.push_row(HeadRow {
+                    class: SemanticClass::Plant,
+                    origin: RowOrigin::Imprinted,
+                    weight,
+                    min_cos,
+                    traversability: Some(self.config.touched_traversability),
+                    note: format!("{} from {} touch frames", self.config.method.name(), touches.len()),
+                })?)
+            }
+        };
+        let clock = Instant::now();
+        let replayed_voxels = if row.is_some() { self.replay(map)? } else { 0 };
+        Ok(RefineReport {
+            method: self.config.method,
+            frames: touches.len(),
+            interaction_pixels,
+            training_weight,
+            guard,
+            row,
+            replayed_frames: if row.is_some() { self.cache.len() } else { 0 },
+            replayed_voxels,
+            imprint_ms,
+            guard_ms,
+            replay_ms: clock.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+
+    fn is_plant(&self, x: &[f32]) -> bool {
+        let p = self.head.predict(x).probs;
+        p[0] >= p[1] && p[0] >= p[2]
+    }
+
+    /// Share of outside pixels the row turns into plant, for each threshold.
+    fn guard(&self, map: &VoxelMap, weight: &[f32], mut masked_cos: Vec<f32>) -> GuardDecision {
+        let bound = self.config.guard.max_outside_change;
+        // Per outside pixel that is not plant now and that the row would win: its cosine.
+        let mut flips: Vec<f32> = Vec::new();
+        let mut outside = 0usize;
+        for k in self.cache.frames() {
+            let mask = interaction_mask(map, &k.depth, &k.intrinsics, &k.t_map_camera);
+            let cov = coverage(&mask, k.depth.width(), k.depth.height(), stride_of(k));
+            for (x, c) in k.output.features.pixels().zip(&cov) {
+                if *c > 0.0 {
+                    continue;
+                }
+                outside += 1;
+                let now = self.head.predict(x);
+                if now.probs[0] >= now.probs[1] && now.probs[0] >= now.probs[2] {
+                    continue;
+                }
+                let c_new = dot(weight, x);
+                let best_now = self.head.rows()[now.row].weight.as_slice();
+                if c_new > dot(best_now, x) {
+                    flips.push(c_new);
+                }
+            }
+        }
+        let share = |t: f32| flips.iter().filter(|c| **c >= t).count() as f64 / outside.max(1) as f64;
+        let before = share(-1.0);
+        if before <= bound {
+            return GuardDecision::Accepted { outside_change: before };
+        }
+        if self.config.guard.narrow && !masked_cos.is_empty() {
+            masked_cos.sort_by(|a, b| a.total_cmp(b));
+            for q in 1..10 {
+                let t = masked_cos[masked_cos.len() * q / 10];
+                let after = share(t);
+                if after <= bound {
+                    return GuardDecision::Narrowed { min_cos: t, before, after };
+                }
+            }
+        }
+        GuardDecision::Rejected { outside_change: before }
+    }
+
+    /// Re-fuses every cached keyframe's semantics under the current head.
+    pub fn replay(&self, map: &mut VoxelMap) -> Result<usize, RefineError> {
+        let frames: Vec<Frame> = self.cache.frames().map(|k| frame_for(&self.head, k)).collect::<Result<_, _>>()?;
+        Ok(map.replay_semantics(&frames)?)
+    }
+
+    /// Removes the last imprinted row and replays; `false` when there was none.
+    pub fn undo(&mut self, map: &mut VoxelMap) -> Result<bool, RefineError> {
+        if self.head.pop_imprinted().is_none() {
+            return Ok(false);
+        }
+        self.replay(map)?;
+        Ok(true)
+    }
+
+    /// Saves the head atomically (reload it with [`CosineHead::load`]).
+    pub fn save_head(&self, path: &Path) -> Result<(), RefineError> {
+        Ok(self.head.save(path)?)
+    }
+}

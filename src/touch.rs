@@ -1,0 +1,198 @@
+//! Touch: a hand keypoint and registered depth become a 3D point, and the
+//! voxels around it are marked *interacted*; then, per frame, the pixels
+//! whose depth lands in interacted voxels form the interaction mask.
+//!
+//! The keypoint comes from a pose detector outside this library (pixel,
+//! confidence). Depth at a fingertip is noisy and often missing, so the 3D
+//! point is the median of the valid depth in a small window around it.
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{DepthImage, PinholeIntrinsics};
+use crate::voxel_map::{VoxelKey, VoxelMap, VoxelMapError};
+
+/// How touches are lifted and marked.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TouchConfig {
+    /// Voxels within this distance of the hand are interacted, metres.
+    pub radius: f64,
+    /// Half-width of the depth window around the keypoint, pixels.
+    pub window: u32,
+    /// Keypoints below this confidence are ignored.
+    pub min_confidence: f32,
+}
+
+impl Default for TouchConfig {
+    fn default() -> Self {
+        Self { radius: 0.05, window: 3, min_confidence: 0.5 }
+    }
+}
+
+impl TouchConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.radius.is_finite() && self.radius > 0.0) {
+            return Err(format!("touch radius {} must be > 0", self.radius));
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            return Err(format!("min_confidence {} must lie in [0, 1]", self.min_confidence));
+        }
+        Ok(())
+    }
+}
+
+/// A detected hand: pixel coordinates in the colour (= depth) image and the
+/// detector's confidence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandKeypoint {
+    /// Column, pixels (may be fractional).
+    pub u: f64,
+    /// Row, pixels.
+    pub v: f64,
+    /// Detector confidence in [0, 1].
+    pub confidence: f32,
+}
+
+/// The hand in the map frame: the median valid depth in a window around the
+/// keypoint, back-projected through the keypoint. `None` when the keypoint
+/// is outside the image, not confident, or has no valid depth nearby.
+pub fn lift_keypoint(
+    hand: &HandKeypoint,
+    depth: &DepthImage,
+    k: &PinholeIntrinsics,
+    t_map_camera: &Isometry3<f64>,
+    config: &TouchConfig,
+) -> Option<Point3<f64>> {
+    if !(hand.confidence >= config.min_confidence && hand.u.is_finite() && hand.v.is_finite()) {
+        return None;
+    }
+    let (w, h) = (i64::from(depth.width()), i64::from(depth.height()));
+    let (c, r) = (hand.u.floor() as i64, hand.v.floor() as i64);
+    if c < 0 || r < 0 || c >= w || r >= h {
+        return None;
+    }
+    let win = i64::from(config.window);
+    let mut values: Vec<f64> = Vec::new();
+    for row in (r - win).max(0)..=(r + win).min(h - 1) {
+        for col in (c - win).max(0)..=(c + win).min(w - 1) {
+            if let Some(z) = depth.get(col as u32, row as u32) {
+                values.push(z);
+            }
+        }
+    }
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    let z = values[values.len() / 2];
+    Some(t_map_camera * k.back_project(hand.u, hand.v, z))
+}
+
+/// A touch lifted into the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Touch {
+    /// The hand, map frame.
+    pub point: Point3<f64>,
+    /// The voxels marked interacted (empty when none was observed there).
+    pub keys: Vec<VoxelKey>,
+}
+
+/// Marks the voxels within `config.radius` of the lifted hand as
+/// interacted; `None` when the hand cannot be lifted.
+pub fn mark_touch(
+    map: &mut VoxelMap,
+    hand: &HandKeypoint,
+    depth: &DepthImage,
+    k: &PinholeIntrinsics,
+    t_map_camera: &Isometry3<f64>,
+    config: &TouchConfig,
+    stamp: f64,
+) -> Result<Option<Touch>, VoxelMapError> {
+    let Some(point) = lift_keypoint(hand, depth, k, t_map_camera, config) else { return Ok(None) };
+    let keys = map.mark_interacted(&point, config.radius, stamp)?;
+    Ok(Some(Touch { point, keys }))
+}
+
+/// Per depth pixel: does its 3D point fall into an interacted voxel?
+pub fn interaction_mask(
+    map: &VoxelMap,
+    depth: &DepthImage,
+    k: &PinholeIntrinsics,
+    t_map_camera: &Isometry3<f64>,
+) -> Vec<bool> {
+    let mut mask = vec![false; (depth.width() * depth.height()) as usize];
+    if map.iter().all(|(_, v)| v.interacted.is_none()) {
+        return mask;
+    }
+    for row in 0..depth.height() {
+        for col in 0..depth.width() {
+            let Some(z) = depth.get(col, row) else { continue };
+            let p = t_map_camera * k.back_project_pixel(col, row, z);
+            if let Ok(Some(v)) = map.voxel_at(&p) {
+                mask[(row * depth.width() + col) as usize] = v.interacted.is_some();
+            }
+        }
+    }
+    mask
+}
+
+/// The share of each `stride × stride` block that `mask` covers: the mask
+/// brought to feature resolution by area.
+pub fn coverage(mask: &[bool], width: u32, height: u32, stride: u32) -> Vec<f32> {
+    let (fw, fh) = (width / stride, height / stride);
+    let mut out = vec![0.0f32; (fw * fh) as usize];
+    let area = (stride * stride) as f32;
+    for row in 0..fh * stride {
+        for col in 0..fw * stride {
+            if mask[(row * width + col) as usize] {
+                out[((row / stride) * fw + col / stride) as usize] += 1.0 / area;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::optical_pose;
+
+    fn flat(z: f32) -> (DepthImage, PinholeIntrinsics, Isometry3<f64>) {
+        let k = PinholeIntrinsics::new(100.0, 100.0, 32.0, 24.0, 64, 48).unwrap();
+        (DepthImage::new(64, 48, vec![z; 64 * 48]).unwrap(), k, optical_pose(Point3::new(0.0, 0.0, 1.0), 0.0, 0.0))
+    }
+
+    #[test]
+    fn the_hand_lifts_to_the_median_depth_in_its_window() {
+        let (mut d, k, t) = flat(2.0);
+        // Holes and a flying pixel next to the keypoint do not move the median.
+        let mut data = d.data().to_vec();
+        data[24 * 64 + 32] = 0.0;
+        data[24 * 64 + 33] = 9.0;
+        d = DepthImage::new(64, 48, data).unwrap();
+        let hand = HandKeypoint { u: 32.0, v: 24.0, confidence: 0.9 };
+        let p = lift_keypoint(&hand, &d, &k, &t, &TouchConfig::default()).unwrap();
+        // Camera at z = 1 m looking along +x: 2 m ahead on the optical axis.
+        assert!((p - Point3::new(2.0, 0.0, 1.0)).norm() < 0.02, "{p}");
+    }
+
+    #[test]
+    fn no_point_without_depth_confidence_or_image() {
+        let (d, k, t) = flat(0.0);
+        let c = TouchConfig::default();
+        assert!(lift_keypoint(&HandKeypoint { u: 10.0, v: 10.0, confidence: 0.9 }, &d, &k, &t, &c).is_none());
+        let (d, k, t) = flat(2.0);
+        assert!(lift_keypoint(&HandKeypoint { u: 10.0, v: 10.0, confidence: 0.1 }, &d, &k, &t, &c).is_none());
+        assert!(lift_keypoint(&HandKeypoint { u: -1.0, v: 10.0, confidence: 0.9 }, &d, &k, &t, &c).is_none());
+        assert!(lift_keypoint(&HandKeypoint { u: f64::NAN, v: 1.0, confidence: 0.9 }, &d, &k, &t, &c).is_none());
+    }
+
+    #[test]
+    fn coverage_is_the_area_share_per_block() {
+        // 4x2 mask, stride 2: blocks (0..2) and (2..4).
+        let mask = [true, true, false, false, true, false, false, true];
+        assert_eq!(coverage(&mask, 4, 2, 2), vec![0.75, 0.25]);
+    }
+}

@@ -1,0 +1,204 @@
+//! Online refinement end to end on a synthetic scene with hand-made
+//! features: an unfamiliar plant (features between "artificial" and a
+//! direction no base row has) beside a real box (pure "artificial").
+//! Before the touch both are lethal; after WI-RAP imprinting and replay the
+//! plant is passable and the box stays lethal; undo restores the old map.
+
+use nalgebra::Point3;
+use plantnav::camera::{PinholeIntrinsics, optical_pose};
+use plantnav::costmap::{CostmapGeometry, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap, PlantLayer};
+use plantnav::frame::SemanticClass;
+use plantnav::head::{CosineHead, HeadRow, RowOrigin};
+use plantnav::imprint::ImprintMethod;
+use plantnav::keyframes::Keyframe;
+use plantnav::refine::{GuardConfig, GuardDecision, MaskMode, RefineConfig, Refiner};
+use plantnav::scene_model::{FeatureMap, SceneOutput};
+use plantnav::synthetic::{LabelledBox, SyntheticScene};
+use plantnav::touch::HandKeypoint;
+use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
+
+const D: usize = 4;
+
+fn base_head() -> CosineHead {
+    let row = |class, i: usize| {
+        let mut w = vec![0.0; D];
+        w[i] = 1.0;
+        HeadRow { class, origin: RowOrigin::Base, weight: w, min_cos: None, traversability: None, note: String::new() }
+    };
+    CosineHead::new(
+        D,
+        16.0,
+        vec![row(SemanticClass::Plant, 0), row(SemanticClass::ArtificialObject, 1), row(SemanticClass::Ground, 2)],
+    )
+    .unwrap()
+}
+
+/// The unfamiliar plant: closest to "artificial" (cos 0.6) but mostly along e3.
+fn novel() -> [f32; D] {
+    [0.0, 0.6, 0.0, 0.8]
+}
+
+struct Scene {
+    k: PinholeIntrinsics,
+    scene: SyntheticScene,
+    plant: LabelledBox,
+}
+
+fn scene() -> Scene {
+    let k = PinholeIntrinsics::from_fov(1.5, 160, 120).unwrap();
+    // Ground truth: the plant is Plant, the box ArtificialObject; the
+    // features decide what the head sees.
+    let plant = LabelledBox::new([2.0, -0.6, 0.0], [2.4, 0.1, 0.8], SemanticClass::Plant, 0.2);
+    let boxed = LabelledBox::new([2.0, 0.35, 0.0], [2.4, 0.75, 0.8], SemanticClass::ArtificialObject, 0.0);
+    Scene { k, scene: SyntheticScene::ground_only().with_box(plant).with_box(boxed), plant }
+}
+
+/// A keyframe whose features follow the ground truth: plant → novel, box → e1, ground → e2.
+fn keyframe(s: &Scene, stamp: f64) -> Keyframe {
+    let t = optical_pose(Point3::new(0.0, 0.0, 0.6), 0.0, 0.3);
+    let frame = s.scene.render(&s.k, &t, 4, 1.0, stamp).unwrap();
+    let sem = &frame.semantics;
+    let mut data = Vec::new();
+    let mut trav = Vec::new();
+    for row in 0..sem.height() {
+        for col in 0..sem.width() {
+            let p = sem.class_probs(col, row);
+            let v: [f32; D] = if p[0] > 0.5 {
+                novel()
+            } else if p[1] > 0.5 {
+                [0.0, 1.0, 0.0, 0.0]
+            } else {
+                [0.0, 0.0, 1.0, 0.0]
+            };
+            data.extend(v);
+            trav.push(0.2);
+        }
+    }
+    let features = FeatureMap::new(sem.width(), sem.height(), D, data).unwrap();
+    Keyframe {
+        output: SceneOutput::new(features, trav).unwrap(),
+        depth: frame.depth,
+        intrinsics: s.k,
+        t_map_camera: t,
+        stamp,
+    }
+}
+
+fn costmap(map: &mut VoxelMap) -> LayeredCostmap {
+    let mut c = LayeredCostmap::new(CostmapGeometry::new(-0.5, -2.0, 0.05, 80, 80).unwrap());
+    c.add_layer(PlantLayer::new(Default::default())).add_layer(InflationLayer::new(Default::default()));
+    c.update(map);
+    c
+}
+
+/// The hand on the plant's front face, as a keypoint.
+fn hand(s: &Scene, k: &Keyframe) -> HandKeypoint {
+    let p = Point3::new(s.plant.min[0], -0.25, 0.4);
+    let (u, v) = s.k.project(&(k.t_map_camera.inverse() * p)).unwrap();
+    HandKeypoint { u, v, confidence: 0.9 }
+}
+
+fn run(config: RefineConfig) -> (Refiner, VoxelMap, Scene) {
+    let s = scene();
+    let mut refiner = Refiner::new(base_head(), config).unwrap();
+    let mut map = VoxelMap::new(VoxelMapConfig { voxel_size: 0.05, ..Default::default() }).unwrap();
+    for i in 0..3 {
+        let frame = refiner.observe(keyframe(&s, f64::from(i))).unwrap();
+        map.integrate(&frame).unwrap();
+    }
+    (refiner, map, s)
+}
+
+#[test]
+fn touch_imprint_replay_clears_the_plant_and_keeps_the_box() {
+    let (mut refiner, mut map, s) = run(RefineConfig::default());
+    let before = costmap(&mut map);
+    assert_eq!(before.master().cost_at(2.05, -0.25), Some(LETHAL_OBSTACLE), "the plant is misread: lethal");
+    assert_eq!(before.master().cost_at(2.05, 0.55), Some(LETHAL_OBSTACLE));
+
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        let n = refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+        assert!(n > 0, "the touch marks voxels the camera sees");
+    }
+    assert!(refiner.ready());
+    let report = refiner.refine(&mut map).unwrap();
+    assert_eq!(report.method, ImprintMethod::Rap);
+    assert!(matches!(report.guard, GuardDecision::Accepted { .. }), "{}", report.guard);
+    assert_eq!(report.row, Some(3));
+    assert_eq!(report.replayed_frames, 3);
+    // The new row is the novel direction itself: every training pixel had it.
+    let w = &refiner.head().rows()[3].weight;
+    assert!((w[3] - 0.8).abs() < 1e-5 && (w[1] - 0.6).abs() < 1e-5, "{w:?}");
+
+    let after = costmap(&mut map);
+    assert_eq!(after.master().cost_at(2.05, -0.25), Some(50), "the touched plant is passable at once");
+    assert_eq!(after.master().cost_at(2.05, -0.5), Some(50), "so is the rest of that plant");
+    assert_eq!(after.master().cost_at(2.05, 0.55), Some(LETHAL_OBSTACLE), "the box stays lethal");
+
+    // Undo: the head loses the row, the replay makes the plant lethal again.
+    assert!(refiner.undo(&mut map).unwrap());
+    assert_eq!(refiner.head().rows().len(), 3);
+    assert_eq!(costmap(&mut map).master().cost_at(2.05, -0.25), Some(LETHAL_OBSTACLE));
+    assert!(!refiner.undo(&mut map).unwrap(), "nothing left to undo");
+}
+
+#[test]
+fn the_refined_head_survives_a_restart() {
+    let (mut refiner, mut map, s) = run(RefineConfig::default());
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+    }
+    refiner.refine(&mut map).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("refined.json");
+    refiner.save_head(&path).unwrap();
+    let reloaded = CosineHead::load(&path).unwrap();
+    assert_eq!(&reloaded, refiner.head());
+    assert_eq!(reloaded.imprinted_rows(), 1);
+}
+
+#[test]
+fn predicted_plant_mode_finds_nothing_to_learn_where_nothing_is_plant() {
+    // The other reading keeps only touched pixels already called plant:
+    // here there are none, so the mask is empty and imprinting says so.
+    let (mut refiner, mut map, s) = run(RefineConfig { mask_mode: MaskMode::PredictedPlant, ..Default::default() });
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+    }
+    let e = refiner.refine(&mut map).unwrap_err();
+    assert!(e.to_string().contains("training masks are empty"), "{e}");
+}
+
+#[test]
+fn the_guard_rejects_a_row_that_claims_what_was_not_touched() {
+    // A bound of 0 forbids any outside pixel from turning into plant; the
+    // untouched rest of the plant does, and narrowing cannot help because
+    // all its pixels share the touched pixels' features.
+    let guard = GuardConfig { max_outside_change: 0.0, narrow: true };
+    let (mut refiner, mut map, s) = run(RefineConfig { guard, ..Default::default() });
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+    }
+    let report = refiner.refine(&mut map).unwrap();
+    assert!(
+        matches!(report.guard, GuardDecision::Rejected { outside_change } if outside_change > 0.0),
+        "{}",
+        report.guard
+    );
+    assert_eq!(report.row, None);
+    assert_eq!(refiner.head().rows().len(), 3);
+    assert_eq!(costmap(&mut map).master().cost_at(2.05, -0.25), Some(LETHAL_OBSTACLE), "nothing changed");
+}
+
+#[test]
+fn refinement_needs_its_touch_frames() {
+    let (mut refiner, mut map, _) = run(RefineConfig::default());
+    assert!(!refiner.ready());
+    let e = refiner.refine(&mut map).unwrap_err();
+    assert!(e.to_string().contains("0 touch frames"), "{e}");
+    assert!(Refiner::new(base_head(), RefineConfig { frames: 0, ..Default::default() }).is_err());
+}

@@ -1,0 +1,94 @@
+//! `cargo xtask setup | demo | test`: the README's commands on a fresh machine.
+//!
+//! - `setup` fetches ONNX Runtime 1.31.1 from its PyPI wheel (`pip download
+//!   --no-deps`; nothing else is reachable from many robots, and `ort`'s own
+//!   download cannot work here) and unpacks its shared libraries into
+//!   `target/onnxruntime/`. Skipped when they are there or when
+//!   `ORT_DYLIB_PATH` names an existing file.
+//! - `demo [ARGS]` runs setup, then the greenhouse demo (release build).
+//! - `test [ARGS]` runs setup, then `cargo test --workspace [ARGS]`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+const ORT_VERSION: &str = "1.31.1";
+const ORT_LIBRARY: &str = "libonnxruntime.so.1.31.1";
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_path_buf()
+}
+
+fn run(cmd: &mut Command) -> Result<(), String> {
+    let status = cmd.status().map_err(|e| format!("{cmd:?}: {e}"))?;
+    if status.success() { Ok(()) } else { Err(format!("{cmd:?} failed ({status})")) }
+}
+
+/// Makes sure the ONNX Runtime library is where `plantnav-ort` looks for it.
+fn setup() -> Result<(), String> {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        return if Path::new(&p).is_file() {
+            Ok(())
+        } else {
+            Err(format!("ORT_DYLIB_PATH={} is not a file", Path::new(&p).display()))
+        };
+    }
+    let dir = workspace().join("target/onnxruntime");
+    if dir.join(ORT_LIBRARY).is_file() {
+        return Ok(());
+    }
+    eprintln!("setup: fetching ONNX Runtime {ORT_VERSION} from PyPI into {}", dir.display());
+    let wheels = dir.join("wheel");
+    std::fs::create_dir_all(&wheels).map_err(|e| format!("{}: {e}", wheels.display()))?;
+    run(Command::new("python3")
+        .args(["-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:"])
+        .args([&format!("onnxruntime=={ORT_VERSION}"), "--dest", &wheels.display().to_string()]))?;
+    // Unpack only the shared libraries; temp names, then renames, so an
+    // interrupted setup never leaves a truncated library behind.
+    let unpack = r#"
+import pathlib, sys, zipfile
+wheels, out = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
+found = sorted(wheels.glob("onnxruntime-" + sys.argv[3] + "-*.whl"))
+if not found:
+    sys.exit("no onnxruntime wheel in " + str(wheels))
+with zipfile.ZipFile(found[-1]) as z:
+    for name in z.namelist():
+        base = name.rsplit("/", 1)[-1]
+        if name.startswith("onnxruntime/capi/") and base.startswith("libonnxruntime") and ".so" in base:
+            dest = out / base
+            tmp = dest.with_name(dest.name + ".tmp")
+            tmp.write_bytes(z.read(name))
+            tmp.replace(dest)
+"#;
+    run(Command::new("python3").args(["-c", unpack]).arg(&wheels).arg(&dir).arg(ORT_VERSION))?;
+    if dir.join(ORT_LIBRARY).is_file() {
+        eprintln!("setup: {} ready", dir.join(ORT_LIBRARY).display());
+        Ok(())
+    } else {
+        Err(format!("the wheel did not contain onnxruntime/capi/{ORT_LIBRARY}"))
+    }
+}
+
+fn cargo() -> Command {
+    let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    c.current_dir(workspace());
+    c
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let result = match args.first().map(String::as_str) {
+        Some("setup") => setup(),
+        Some("demo") => setup().and_then(|_| {
+            run(cargo().args(["run", "--release", "-p", "plantnav-ort", "--example", "demo", "--"]).args(&args[1..]))
+        }),
+        Some("test") => setup().and_then(|_| run(cargo().args(["test", "--workspace"]).args(&args[1..]))),
+        _ => Err("usage: cargo xtask setup | demo [ARGS] | test [ARGS]".into()),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
