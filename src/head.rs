@@ -10,10 +10,11 @@
 //! The safety guard uses this to narrow an imprinted row that would
 //! otherwise claim real obstacles.
 //!
-//! A row may also carry a `traversability`: where it wins, the pixel's
-//! traversability is at least that. The network's traversability head has
-//! never seen the plants an imprinted row stands for, so without it a
-//! touched plant would become "plant, not traversable" and stay lethal.
+//! A row may also carry a `traversability`. A pixel's traversability is the
+//! expectation over rows: rows with one contribute `p(row) · t(row)`, the
+//! rest `p(row) · t_network`. The network's traversability head has never
+//! seen the plants an imprinted row stands for, so without this a touched
+//! plant would become "plant, not traversable" and stay lethal.
 //!
 //! Head files are JSON (`training/export.py` writes the base head):
 //! `{"dim": D, "scale": s, "rows": [{"class": "plant", "origin": "base", "weight": [..]}, ..]}`.
@@ -83,9 +84,9 @@ pub struct HeadRow {
     /// The row only takes part where `w · x >= min_cos`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_cos: Option<f32>,
-    /// Traversability of the pixels this row wins, at least (see the module
-    /// docs). Imprinted rows carry it: a person touched those plants to show
-    /// that the robot may push through them.
+    /// Traversability of what this row stands for (see the module docs).
+    /// Imprinted rows carry it: a person touched those plants to show that
+    /// the robot may push through them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub traversability: Option<f32>,
     /// Free text: how and when the row was made.
@@ -116,6 +117,10 @@ pub struct PixelPrediction {
     pub probs: [f32; NUM_CLASSES],
     /// Index of the winning row.
     pub row: usize,
+    /// Probability mass of the rows that carry a traversability.
+    pub traversability_mass: f32,
+    /// `Σ p(row) · traversability(row)` over those rows.
+    pub traversability_sum: f32,
 }
 
 fn normalised(weight: &[f32]) -> Result<Vec<f32>, HeadError> {
@@ -240,18 +245,22 @@ impl CosineHead {
             }
         }
         let mut probs = [0.0f32; NUM_CLASSES];
-        let mut total = 0.0;
+        let (mut total, mut t_mass, mut t_sum) = (0.0, 0.0, 0.0);
         for row in &self.rows {
             if let Some(l) = logit(row) {
                 let e = (l - best.0).exp();
                 probs[row.class as usize] += e;
                 total += e;
+                if let Some(t) = row.traversability {
+                    t_mass += e;
+                    t_sum += e * t;
+                }
             }
         }
         for p in &mut probs {
             *p /= total;
         }
-        PixelPrediction { probs, row: best.1 }
+        PixelPrediction { probs, row: best.1, traversability_mass: t_mass / total, traversability_sum: t_sum / total }
     }
 
     /// Errors unless features of dimension `dim` fit this head.
@@ -269,9 +278,7 @@ impl CosineHead {
             .zip(&mut traversability)
             .map(|(x, t)| {
                 let p = self.predict(x);
-                if let Some(floor) = self.rows[p.row].traversability {
-                    *t = t.max(floor);
-                }
+                *t = (1.0 - p.traversability_mass) * *t + p.traversability_sum;
                 p.probs
             })
             .collect();

@@ -80,8 +80,8 @@ pub struct RefineConfig {
     pub touch: TouchConfig,
     /// The safety guard.
     pub guard: GuardConfig,
-    /// Traversability of the pixels an imprinted row wins, at least: the
-    /// touch showed the robot may push through these plants.
+    /// Traversability of an imprinted row (see `head`): the touch showed
+    /// the robot may push through these plants.
     pub touched_traversability: f32,
 }
 

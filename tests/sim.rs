@@ -181,6 +181,7 @@ fn the_hand_is_seen_only_when_visible() {
         speed: 1.0,
         dwell: 5.0,
         wait_for_stuck: false,
+        touch_named: 0,
         keypoint_noise_px: 1.0,
     };
     // Walk up and put the hand on the part (dwell 5 s: still touching after 2 s).

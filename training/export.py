@@ -4,9 +4,9 @@ Graph: input `rgb` [N, 3, H, W] float in [0, 1]; outputs `features`
 [N, D, H/4, W/4] (L2-normalised over D) and `traversability`
 [N, 1, H/4, W/4] in [0, 1]. N, H, W are dynamic.
 
-Head file (JSON, read by `plantnav::head::CosineHead`): the scale and one
-L2-normalised row per base class, in class order plant, artificial_object,
-ground.
+Head file (JSON, read by `plantnav::head::CosineHead`): the scale and
+L2-normalised rows, each mapped to a base class (plant, artificial_object,
+ground).
 """
 
 import json
@@ -16,7 +16,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from model import CONVS, NORM_EPS, conv_pad, normalised_head
+from model import CONVS, NORM_EPS, conv_pad
 
 OPSET = 17
 CLASSES = ["plant", "artificial_object", "ground"]
@@ -103,13 +103,16 @@ def write_atomically(path, data):
     os.replace(tmp, path)
 
 
-def head_json(params, scale):
-    w = np.asarray(normalised_head(params), np.float32)
-    rows = [{"class": c, "origin": "base", "weight": [float(v) for v in w[i]]} for i, c in enumerate(CLASSES)]
-    return {"dim": int(w.shape[1]), "scale": float(scale), "rows": rows}
+def head_json(rows, scale):
+    """rows: (class index, unit weight) pairs."""
+    out = [
+        {"class": CLASSES[c], "origin": "base", "weight": [float(v) for v in np.asarray(w, np.float32)]}
+        for c, w in rows
+    ]
+    return {"dim": int(len(rows[0][1])), "scale": float(scale), "rows": out}
 
 
-def save(params, dim, scale, onnx_path, head_path):
-    model = build_onnx(params, dim)
+def save(params, rows, scale, onnx_path, head_path):
+    model = build_onnx(params, len(rows[0][1]))
     write_atomically(onnx_path, model.SerializeToString())
-    write_atomically(head_path, json.dumps(head_json(params, scale), indent=1).encode())
+    write_atomically(head_path, json.dumps(head_json(rows, scale), indent=1).encode())

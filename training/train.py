@@ -48,7 +48,7 @@ def parse_args():
     p.add_argument("--scale", type=float, default=16.0, help="cosine scale s")
     p.add_argument("--dim", type=int, default=32, help="feature dimension D")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--crop", type=int, nargs=2, default=[128, 160], metavar=("H", "W"))
     p.add_argument("--lr", type=float, default=3e-3)
@@ -56,8 +56,14 @@ def parse_args():
     p.add_argument(
         "--appearance-weight",
         type=float,
-        default=5.0,
+        default=40.0,
         help="weight of the auxiliary loss that decodes each block's mean colour from the features",
+    )
+    p.add_argument(
+        "--prototypes",
+        type=int,
+        default=4,
+        help="head rows per class: k-means prototypes of the training features (0: the ArcFace weights)",
     )
     p.add_argument("--out", default=os.path.join(REPO, "models"))
     p.add_argument("--name", default="plantnav_scene")
@@ -126,23 +132,67 @@ def batches(ds, args, rng):
         yield rgb, cls, trav, tw
 
 
-def predict(params, rgb_u8, batch=8):
-    """Class index per full-resolution pixel (nearest upsampling of the 1/4 map) and traversability."""
+def features_of(params, rgb_u8, batch=8):
+    """(features (N, H/4, W/4, D), traversability (N, H/4, W/4)) of uint8 images."""
     fwd = jax.jit(forward)
-    head = normalised_head(params)
-    preds, travs = [], []
+    feats, travs = [], []
     for i in range(0, len(rgb_u8), batch):
         x = jnp.asarray(rgb_u8[i : i + batch].astype(np.float32).transpose(0, 3, 1, 2) / 255.0)
-        feats, t = fwd(params, x)
-        cls = jnp.argmax(jnp.einsum("ndhw,cd->nhwc", feats, head), -1)
-        preds.append(np.repeat(np.repeat(np.asarray(cls), 4, 1), 4, 2))
+        f, t = fwd(params, x)
+        feats.append(np.asarray(f).transpose(0, 2, 3, 1))
         travs.append(np.asarray(t[:, 0]))
-    return np.concatenate(preds), np.concatenate(travs)
+    return np.concatenate(feats), np.concatenate(travs)
 
 
-def evaluate(params, ds):
+def spherical_kmeans(x, k, rng, iterations=25):
+    """k unit centroids of unit vectors x (n, D): k-means++ seeding, cosine assignment."""
+    centres = [x[rng.integers(len(x))]]
+    for _ in range(1, k):
+        d = np.maximum(1.0 - np.max(x @ np.stack(centres).T, axis=1), 0.0) + 1e-12
+        centres.append(x[rng.choice(len(x), p=d / d.sum())])
+    c = np.stack(centres)
+    for _ in range(iterations):
+        assign = np.argmax(x @ c.T, axis=1)
+        for j in range(k):
+            if (assign == j).any():
+                v = x[assign == j].sum(0)
+                c[j] = v / np.linalg.norm(v)
+    return c
+
+
+def prototype_rows(params, ds, k, seed, images=200, per_class=60000):
+    """The head: per class, k spherical k-means prototypes of its training features.
+
+    Imprinting appends the normalised mean of touched features; base rows of
+    the same kind (feature means, not ArcFace weights, which sit at an angle
+    from the features they win) compete with it on equal terms, and several
+    per class keep, e.g., boxes from sharing one prototype with pipes."""
+    rng = np.random.default_rng(seed)
+    idx = np.sort(rng.choice(len(ds["rgb"]), min(images, len(ds["rgb"])), replace=False))
+    feats, _ = features_of(params, ds["rgb"][idx])
+    cls = ds["cls"][idx]
+    rows = []
+    for c in range(data.NUM_CLASSES):
+        x = feats[cls == c]
+        if len(x) > per_class:
+            x = x[rng.choice(len(x), per_class, replace=False)]
+        for w in spherical_kmeans(x, k, rng):
+            rows.append((c, w))
+    return rows
+
+
+def predict(params, rgb_u8, rows):
+    """Class index per full-resolution pixel (nearest upsampling of the 1/4 map) and traversability."""
+    feats, trav = features_of(params, rgb_u8)
+    w = np.stack([r[1] for r in rows])
+    row_class = np.array([r[0] for r in rows])
+    cls = row_class[np.argmax(feats @ w.T, -1)]
+    return np.repeat(np.repeat(cls, 4, 1), 4, 2), trav
+
+
+def evaluate(params, ds, rows):
     """Per-class pixel accuracy (recall), plant accuracy per variety, traversability accuracy."""
-    pred, trav = predict(params, ds["rgb"])
+    pred, trav = predict(params, ds["rgb"], rows)
     lab = ds["labels"]
     out = {"class_accuracy": {}, "plant_accuracy_by_variety": {}, "class_pixels": {}}
     for c, name in enumerate(export.CLASSES):
@@ -218,14 +268,23 @@ def write_card(args, path, stats, train_s, n_params, onnx_bytes, timings, diff):
         f"{args.crop[0]}x{args.crop[1]} crops).",
         f"- Outputs `features` [N, {args.dim}, H/4, W/4], L2-normalised per pixel, and `traversability` "
         "[N, 1, H/4, W/4], a probability.",
-        f"- Cosine head `{args.name}.head.json`: scale s = {args.scale}, one row per class "
-        "(plant, artificial_object, ground); the class is the row with the largest s cos(theta).",
+        f"- Cosine head `{args.name}.head.json`: scale s = {args.scale}; "
+        + (
+            f"{args.prototypes} rows per class (plant, artificial_object, ground), the spherical k-means "
+            "prototypes of that class's training features (the ArcFace weights train the network; the head "
+            "uses feature prototypes, the same kind of vector imprinting appends)"
+            if args.prototypes > 0
+            else "the ArcFace class weights, one row per class"
+        )
+        + "; a pixel's class is that of the row with the largest s cos(theta).",
         "",
         "## Training",
         "",
         f"- Data: {TRAIN_SET['count']} frames from the simulator (`examples/export_dataset.rs`, seed "
         f"{TRAIN_SET['seed']}), varieties common/yellowing/flowering/shadow in proportions "
-        f"{TRAIN_SET['varieties']}, so the other varieties are under-represented as in a real deployment.",
+        f"{TRAIN_SET['varieties']}, so the other varieties are under-represented as in a real deployment; "
+        "flowering is left out entirely: it plays the unfamiliar variety a deployment meets, which the demo "
+        "(`cargo xtask demo`) teaches the model by touch.",
         f"- Loss: ArcFace (additive angular margin m = {args.margin}, s = {args.scale}) over the 1/4-resolution "
         "block labels (majority class covering at least half the block; class-balanced), plus "
         f"{args.trav_weight} x binary cross-entropy for traversability, plus {args.appearance_weight} x the mean "
@@ -307,10 +366,14 @@ def main():
             bar.set_postfix(loss=f"{float(loss):.3f}", ce=f"{float(ce):.3f}", bce=f"{float(bce):.3f}")
     train_s = time.time() - t0
 
-    stats = evaluate(params, heldout)
+    if args.prototypes > 0:
+        rows = prototype_rows(params, ds, args.prototypes, args.seed)
+    else:
+        rows = list(enumerate(np.asarray(normalised_head(params))))
+    stats = evaluate(params, heldout, rows)
     print(json.dumps(stats, indent=1))
     onnx_path = os.path.join(args.out, f"{args.name}.onnx")
-    export.save(params, args.dim, args.scale, onnx_path, os.path.join(args.out, f"{args.name}.head.json"))
+    export.save(params, rows, args.scale, onnx_path, os.path.join(args.out, f"{args.name}.head.json"))
     sess, diff = onnx_check(onnx_path, params, heldout["rgb"][:2].astype(np.float32).transpose(0, 3, 1, 2) / 255.0)
     write_golden(sess, heldout, os.path.join(args.out, f"{args.name}.golden.json"))
     stats.update(margin=args.margin, scale=args.scale, seed=args.seed, steps=args.steps, train_seconds=train_s)

@@ -29,6 +29,10 @@ pub struct PersonSpec {
     /// Only start walking once the robot reports it is stuck.
     #[serde(default = "yes")]
     pub wait_for_stuck: bool,
+    /// After the listed parts, touch up to this many plant parts that the
+    /// robot names as blocking its way (one at a time, while it is stuck).
+    #[serde(default)]
+    pub touch_named: usize,
     /// Pixel noise σ of the detected hand keypoint.
     #[serde(default = "default_pixel_noise")]
     pub keypoint_noise_px: f64,
@@ -57,7 +61,7 @@ pub struct Person {
     next_touch: usize,
     dwell_left: f64,
     active: bool,
-    leaving: bool,
+    named_left: usize,
 }
 
 impl Person {
@@ -73,13 +77,14 @@ impl Person {
             return Err(SimError::Invalid { field: "person.keypoint_noise_px".into(), message: "must be >= 0".into() });
         }
         let active = !spec.wait_for_stuck;
+        let spec_named = spec.touch_named;
         Ok(Self {
             position: Point3::new(spec.start[0], spec.start[1], 0.0),
             spec,
             next_touch: 0,
             dwell_left: 0.0,
             active,
-            leaving: false,
+            named_left: spec_named,
         })
     }
 
@@ -88,12 +93,24 @@ impl Person {
         self.active = true;
     }
 
-    /// The robot's way is clear: skip the remaining touches and walk back
-    /// to the start, out of the robot's way.
-    pub fn dismiss(&mut self) {
-        self.next_touch = self.spec.touch.len();
-        self.dwell_left = 0.0;
-        self.leaving = true;
+    /// Whether the person would now touch a part the robot names: every
+    /// queued touch is done and named touches are left.
+    pub fn wants_named_part(&self) -> bool {
+        self.done() && self.named_left > 0
+    }
+
+    /// Queues a touch of a part the robot named (and calls the person).
+    pub fn touch_named_part(&mut self, part: Point3<f64>) {
+        if self.named_left > 0 {
+            self.named_left -= 1;
+            self.spec.touch.push([part.x, part.y, part.z]);
+            self.active = true;
+        }
+    }
+
+    /// Whether the person is back where they started (after the touches).
+    pub fn at_home(&self) -> bool {
+        (self.position.x - self.spec.start[0]).hypot(self.position.y - self.spec.start[1]) < 0.05
     }
 
     /// The part being touched now, if the hand is on it.
@@ -115,7 +132,8 @@ impl Person {
     /// Advances `dt` seconds: walk to within arm's reach of the next part
     /// (standing 0.45 m from it), touch it for `dwell` seconds, go on.
     pub fn step(&mut self, dt: f64) {
-        if self.leaving {
+        if self.active && self.done() {
+            // Every touch is done: walk back to the start, out of the robot's way.
             let home = Vector3::new(self.spec.start[0] - self.position.x, self.spec.start[1] - self.position.y, 0.0);
             let dist = home.norm();
             if dist > 1e-6 {
@@ -123,7 +141,7 @@ impl Person {
             }
             return;
         }
-        if !self.active || self.done() {
+        if !self.active {
             return;
         }
         if self.dwell_left > 0.0 {

@@ -103,7 +103,10 @@ pub struct Report {
     pub refine_reports: Vec<RefineReport>,
     /// After each refinement attempt: the refined head against the ground truth of that frame.
     pub refine_checks: Vec<TruthCheck>,
-    /// After each refinement attempt: whether the planner found a path at once.
+    /// After each refinement attempt: lethal cells the replay made passable at once.
+    pub cells_cleared: Vec<usize>,
+    /// After each refinement attempt: whether the planner found a path at once
+    /// (false while the person who touched still stands in the way).
     pub path_after_refinement: Vec<bool>,
     /// Frames in which the person's hand was detected while touching.
     pub touch_keypoints: usize,
@@ -175,8 +178,15 @@ impl std::fmt::Display for Report {
             self.refine_reports.len(),
             self.touches_already_plant
         )?;
-        for ((r, path), c) in self.refine_reports.iter().zip(&self.path_after_refinement).zip(&self.refine_checks) {
-            writeln!(f, "  {}; path at once: {path}", describe_refinement(r))?;
+        for (((r, path), c), cleared) in self
+            .refine_reports
+            .iter()
+            .zip(&self.path_after_refinement)
+            .zip(&self.refine_checks)
+            .zip(&self.cells_cleared)
+        {
+            writeln!(f, "  {}", describe_refinement(r))?;
+            writeln!(f, "    {cleared} lethal cells cleared at once; path at once: {path}")?;
             writeln!(f, "    against the ground truth of that frame: {c}")?;
         }
         writeln!(f, "  frames with the touching hand detected: {}", self.touch_keypoints)?;
@@ -343,6 +353,7 @@ fn run_inner(
         refine_reports: Vec::new(),
         refine_checks: Vec::new(),
         path_after_refinement: Vec::new(),
+        cells_cleared: Vec::new(),
         touch_keypoints: 0,
         planned_through: Vec::new(),
         stay_lethal: Vec::new(),
@@ -358,6 +369,7 @@ fn run_inner(
     let (mut best_remaining, mut best_time) = (f64::INFINITY, 0.0);
     let mut remaining = f64::INFINITY;
     let mut stuck = false;
+    let mut home_since: Option<f64> = None;
     let max_steps = options.max_steps.unwrap_or(usize::MAX).min((s.time_limit / s.dt).ceil() as usize);
 
     for step in 0..max_steps {
@@ -438,7 +450,7 @@ fn run_inner(
                     if refiner.ready() {
                         match refiner.refine(&mut map) {
                             Ok(r) => {
-                                let open = after_refinement(
+                                let (open, cleared) = after_refinement(
                                     &r,
                                     &mut map,
                                     &mut costmap,
@@ -449,9 +461,6 @@ fn run_inner(
                                     goal,
                                     t,
                                 );
-                                if open && let Some(p) = &mut person {
-                                    p.dismiss();
-                                }
                                 if r.row.is_some() {
                                     report.refinements += 1;
                                     stuck = false;
@@ -463,6 +472,7 @@ fn run_inner(
                                 report.refine_checks.push(check_against_truth(refiner.head(), kf, &rendered));
                                 report.refine_reports.push(r);
                                 report.path_after_refinement.push(open);
+                                report.cells_cleared.push(cleared);
                             }
                             // The touched pixels are already plant: nothing to learn from them.
                             Err(RefineError::Imprint(ImprintError::EmptyMask(_))) => {
@@ -534,17 +544,41 @@ fn run_inner(
                 (0.0, 0.0)
             }
         };
+        // The person touches the plant parts the robot names as blocking.
+        if let (PlanOutcome::Blocked(b), Some(p)) = (&outcome, &mut person)
+            && p.wants_named_part()
+            && let Some(part) = named_plant_part(world_now, &rig, &b.blocking_cells, costmap.master(), &map)
+        {
+            sink.event(
+                EventLevel::Info,
+                &format!(
+                    "t {t:.1} s: the person goes to touch the plant at ({:.2}, {:.2}, {:.2})",
+                    part.x, part.y, part.z
+                ),
+            );
+            p.touch_named_part(part);
+        }
         let moved = robot.drive(world_now, v, omega, s.dt);
         if options.trace {
             eprintln!(
-                "t {t:5.1}  robot ({:.2}, {:.2}, {:4.0} deg)  cmd ({v:.2}, {omega:.2})  moved {moved:.3}  plan {}",
+                "t {t:5.1}  robot ({:.2}, {:.2}, {:4.0} deg)  cmd ({v:.2}, {omega:.2})  moved {moved:.3}  plan {}{}",
                 robot.x,
                 robot.y,
                 robot.yaw.to_degrees(),
                 match &outcome {
                     PlanOutcome::Path(p) => format!("{:.2} m", p.length),
                     PlanOutcome::Blocked(b) => format!("blocked by {} cells", b.blocking_cells.len()),
-                }
+                },
+                person.as_ref().map_or(String::new(), |p| {
+                    let at = p.position();
+                    format!(
+                        "  person ({:.2}, {:.2}){}{}",
+                        at.x,
+                        at.y,
+                        if p.touching().is_some() { " touching" } else { "" },
+                        if p.done() { " done" } else { "" }
+                    )
+                })
             );
         }
         if let Some(p) = &mut person {
@@ -566,8 +600,16 @@ fn run_inner(
                 p.call();
             }
         }
-        // A stuck robot waits only while someone still touches plants.
-        if stuck && person.as_ref().is_none_or(|p| p.done()) {
+        // A stuck robot waits while someone still touches plants, and for
+        // a while after they have walked back out of its way.
+        match &person {
+            Some(p) if p.done() && p.at_home() => {
+                home_since.get_or_insert(t);
+            }
+            _ => home_since = None,
+        }
+        let help_over = person.is_none() || home_since.is_some_and(|h| t - h >= NO_PROGRESS_SECONDS);
+        if stuck && help_over {
             break;
         }
     }
@@ -678,14 +720,26 @@ fn after_refinement(
     from: (f64, f64),
     goal: (f64, f64),
     t: f64,
-) -> bool {
+) -> (bool, usize) {
+    let before = costmap.master().clone();
     let changed = map.take_dirty_columns();
     costmap.update_columns(map, &changed);
     sink.voxels(map, &changed);
     sink.costmap(costmap.master());
+    let g = before.geometry();
+    let cleared = (0..g.height)
+        .flat_map(|j| (0..g.width).map(move |i| (i, j)))
+        .filter(|&(i, j)| before.cost(i, j) == LETHAL_OBSTACLE && costmap.master().cost(i, j) != LETHAL_OBSTACLE)
+        .count();
     let open = planner.plan_with_fixed(costmap.master(), fixed, from, goal).map(|o| o.is_path()).unwrap_or(false);
-    sink.event(EventLevel::Info, &format!("t {t:.1} s: {}; path at once: {open}", describe_refinement(r)));
-    open
+    sink.event(
+        EventLevel::Info,
+        &format!(
+            "t {t:.1} s: {}; {cleared} lethal cells cleared at once; path at once: {open}",
+            describe_refinement(r)
+        ),
+    );
+    (open, cleared)
 }
 
 fn save_head(refiner: &Refiner, path: &Path) -> Result<(), SimError> {
@@ -693,6 +747,47 @@ fn save_head(refiner: &Refiner, path: &Path) -> Result<(), SimError> {
         std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     }
     refiner.save_head(path).map_err(|e| SimError::Pipeline(e.to_string()))
+}
+
+/// A plant surface the camera sees inside one of the blocking cells: what a
+/// person shown the robot's blocking report would touch. The person knows a
+/// plant from a box, so only plant parts (ground truth) are chosen.
+fn named_plant_part(
+    world: &World,
+    rig: &CameraRig,
+    cells: &[(u32, u32)],
+    costmap: &Costmap2D,
+    map: &VoxelMap,
+) -> Option<Point3<f64>> {
+    let g = costmap.geometry();
+    let origin = Point3::from(rig.t_map_camera.translation.vector);
+    let s = map.config().voxel_size;
+    for &(i, j) in cells {
+        let c = g.cell_centre(i, j);
+        let r = g.resolution / 2.0;
+        let column = parry3d_f64::bounding_volume::Aabb::new(
+            Point3::new(c.0 - r, c.1 - r, 0.05),
+            Point3::new(c.0 + r, c.1 + r, 1.2),
+        );
+        let Ok(voxels) = map.voxels_in_aabb(&column) else { continue };
+        for (key, v) in voxels {
+            // Only what makes the cell lethal: occupied and not a traversable plant.
+            let passable = v.class() == SemanticClass::Plant && v.traversability() >= 0.5;
+            if v.occupancy() < map.config().sensor.occupied_threshold || passable {
+                continue;
+            }
+            let centre =
+                Point3::new((f64::from(key.x) + 0.5) * s, (f64::from(key.y) + 0.5) * s, (f64::from(key.z) + 0.5) * s);
+            let d = centre - origin;
+            let Some(hit) = world.cast_ray(&origin, &d.normalize(), d.norm() + s) else { continue };
+            let at = origin + d.normalize() * hit.toi;
+            let plant = hit.primitive.is_some_and(|k| world.primitives()[k].class == SemanticClass::Plant);
+            if plant && (at - centre).norm() < 1.5 * s {
+                return Some(at);
+            }
+        }
+    }
+    None
 }
 
 /// One line about a refinement.
