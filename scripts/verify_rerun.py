@@ -1,10 +1,11 @@
 """Checks a plantnav Rerun recording with Rerun's own tools.
 
-Usage: python3 scripts/verify_rerun.py FILE.rrd STEPS
+Usage: python3 scripts/verify_rerun.py FILE.rrd STEPS [REFINEMENTS]
 Runs `rerun rrd verify` (and checks its text: it exits 0 on files that are
 no RRD at all) and `rerun rrd stats`, then reads the file back with
 rerun.experimental.RrdReader and asserts the entity paths and row counts a
-run of STEPS steps must have. Prints `N passed, N failed`; exits 1 on any
+run of STEPS steps (with REFINEMENTS refinement attempts, default 0) must
+have. Prints `N passed, N failed`; exits 1 on any
 failure.
 """
 
@@ -17,6 +18,7 @@ import rerun.experimental as rrx
 
 def main() -> int:
     path, steps = sys.argv[1], int(sys.argv[2])
+    refinements = int(sys.argv[3]) if len(sys.argv) > 3 else 0
     passed, failed = 0, 0
 
     def check(ok: bool, what: str) -> None:
@@ -39,13 +41,21 @@ def main() -> int:
     print("rows per entity:", dict(sorted(rows.items())))
     # The segmentation also holds its static annotation context: one more row.
     check(rows.get("/world/camera/segmentation", 0) == steps + 1, "segmentation rows")
-    per_frame = ["/world/camera/rgb", "/world/camera/depth", "/world/camera/traversability", "/costmap", "/world/costmap", "/world/robot",
+    per_frame = ["/world/camera/rgb", "/world/camera/depth", "/world/camera/traversability", "/world/robot",
                  "/world/robot/footprint", "/timings/render", "/timings/fuse", "/timings/plan"]
     for entity in per_frame:
         check(rows.get(entity, 0) == steps, f"{entity}: {rows.get(entity, 0)} rows, expected {steps}")
+    # The costmap once per frame, and once more after each refinement's replay.
+    for entity in ["/costmap", "/world/costmap"]:
+        want = steps + refinements
+        check(rows.get(entity, 0) == want, f"{entity}: {rows.get(entity, 0)} rows, expected {want}")
     check(rows.get("/events", 0) >= 1, "no stuck event in /events")
     check(sum(1 for e in rows if e.startswith("/world/voxels/")) >= 3, "fewer than 3 voxel tiles")
     check("/world/camera/hand" in rows, "no hand keypoint")
+    for mask in ["/world/camera/interaction_mask", "/world/camera/training_mask"]:
+        check(rows.get(mask, 0) == refinements, f"{mask}: {rows.get(mask, 0)} rows, expected {refinements}")
+    # Every refinement attempt is reported, besides the stuck events.
+    check(rows.get("/events", 0) >= refinements + 1, f"/events: {rows.get('/events', 0)} rows")
     print(f"{passed} passed, {failed} failed")
     return 0 if failed == 0 else 1
 

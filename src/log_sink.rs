@@ -39,6 +39,12 @@ pub trait LogSink {
     /// A detected hand keypoint, pixels.
     fn hand_keypoint(&mut self, _u: f64, _v: f64, _confidence: f64) {}
 
+    /// A mask over the camera image, `width × height`, row-major, values in
+    /// [0, 1]: `"interaction"` (depth pixels in touched voxels, OR-ed over
+    /// the touch frames) or `"training"` (the training mask at feature
+    /// resolution, the weights imprinting used).
+    fn mask(&mut self, _name: &str, _width: u32, _height: u32, _values: &[f32]) {}
+
     /// The voxel map after fusing a frame; `changed` are the columns
     /// (x, y keys) whose voxels changed since the previous call.
     fn voxels(&mut self, _map: &VoxelMap, _changed: &[(i32, i32)]) {}

@@ -213,6 +213,10 @@ pub struct RefineReport {
     pub guard_ms: f64,
     /// Replay, milliseconds.
     pub replay_ms: f64,
+    /// The OR-ed interaction mask (depth resolution), `(width, height, values)`.
+    pub interaction_mask: (u32, u32, Vec<f32>),
+    /// The last touch frame's training mask (feature resolution), `(width, height, weights)`.
+    pub training_mask: (u32, u32, Vec<f32>),
 }
 
 struct TouchFrame {
@@ -345,6 +349,11 @@ impl Refiner {
             })
             .collect();
         let training_weight = masks.iter().flatten().map(|w| f64::from(*w)).sum();
+        let last = &touches[touches.len() - 1].keyframe;
+        let interaction_mask =
+            (last.depth.width(), last.depth.height(), union.iter().map(|m| f32::from(u8::from(*m))).collect());
+        let training_mask =
+            (last.output.features.width(), last.output.features.height(), masks.last().cloned().unwrap_or_default());
         let pairs: Vec<ImprintPair> = touches
             .iter()
             .zip(&masks)
@@ -390,6 +399,8 @@ impl Refiner {
             imprint_ms,
             guard_ms,
             replay_ms: clock.elapsed().as_secs_f64() * 1e3,
+            interaction_mask,
+            training_mask,
         })
     }
 

@@ -374,7 +374,6 @@ fn run_inner(
 
     for step in 0..max_steps {
         let t = step as f64 * s.dt;
-        report.steps = step + 1;
         report.sim_time = t;
         let distance = (robot.x - goal.0).hypot(robot.y - goal.1);
         report.final_distance = distance;
@@ -382,6 +381,8 @@ fn run_inner(
             report.goal_reached = true;
             break;
         }
+        // Steps are the frames processed.
+        report.steps = step + 1;
         // The world as it is now, with the person where they are.
         let with_person = person.as_ref().map(|p| world.with_extra(&p.shapes())).transpose()?;
         let world_now: &World = with_person.as_ref().unwrap_or(&world);
@@ -450,6 +451,10 @@ fn run_inner(
                     if refiner.ready() {
                         match refiner.refine(&mut map) {
                             Ok(r) => {
+                                let (w, h, m) = &r.interaction_mask;
+                                sink.mask("interaction", *w, *h, m);
+                                let (w, h, m) = &r.training_mask;
+                                sink.mask("training", *w, *h, m);
                                 let (open, cleared) = after_refinement(
                                     &r,
                                     &mut map,

@@ -1,15 +1,22 @@
 //! The scenario runner with Rerun: like plantnav's `run_scenario` example,
 //! and `--rerun FILE.rrd` saves a recording, `--rerun-connect URL` streams
 //! to a running viewer (e.g. `rerun+http://127.0.0.1:9876/proxy`). Without
-//! either, nothing of Rerun runs.
+//! either, nothing of Rerun runs. Network scenarios (`model.kind =
+//! "network"`, e.g. the demo's `row_end_touch.toml`) run with the shipped
+//! model through plantnav-ort, with the touch, the masks and the imprint
+//! decisions in the recording.
 //!
-//! `cargo run --release -p plantnav-rerun --example run_scenario_rerun -- sim_scenarios/overgrown_row_end.toml --rerun out.rrd`
+//! `cargo run --release -p plantnav-rerun --example run_scenario_rerun -- sim_scenarios/row_end_touch.toml --rerun out.rrd`
 
 use std::path::PathBuf;
 
 use clap::Parser;
+use plantnav::head::CosineHead;
 use plantnav::log_sink::{LogSink, NullSink};
-use plantnav::sim::runner::{RunOptions, run_file_with_sink};
+use plantnav::sim::SimError;
+use plantnav::sim::runner::{Report, RunOptions, run_with_model, run_with_sink};
+use plantnav::sim::scenario::{ModelSpec, Scenario};
+use plantnav_ort::{OrtConfig, OrtSceneModel, shipped};
 use plantnav_rerun::RerunSink;
 
 #[derive(Parser)]
@@ -31,6 +38,21 @@ struct Args {
     rerun_connect: Option<String>,
 }
 
+/// An oracle scenario as it is; a network scenario with the shipped model.
+fn run(path: &std::path::Path, options: &RunOptions, sink: &mut dyn LogSink) -> Result<(Scenario, Report), SimError> {
+    let scenario = Scenario::load(path)?;
+    let report = match &scenario.spec.model {
+        ModelSpec::Oracle(_) => run_with_sink(&scenario, options, sink)?,
+        ModelSpec::Network(_) => {
+            let pipeline = |e: &dyn std::fmt::Display| SimError::Pipeline(e.to_string());
+            let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL)).map_err(|e| pipeline(&e))?;
+            let head = CosineHead::load(shipped::HEAD.as_ref()).map_err(|e| pipeline(&e))?;
+            run_with_model(&scenario, options, sink, &mut model, head)?
+        }
+    };
+    Ok((scenario, report))
+}
+
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     let sink = match (&args.rerun, &args.rerun_connect) {
@@ -47,8 +69,8 @@ fn main() -> std::process::ExitCode {
     };
     let options = RunOptions { output_dir: Some(args.out), max_steps: args.max_steps, ..Default::default() };
     let result = match &mut sink {
-        Some(s) => run_file_with_sink(&args.scenario, &options, s as &mut dyn LogSink),
-        None => run_file_with_sink(&args.scenario, &options, &mut NullSink),
+        Some(s) => run(&args.scenario, &options, s as &mut dyn LogSink),
+        None => run(&args.scenario, &options, &mut NullSink),
     };
     if let Some(s) = &sink {
         s.flush();

@@ -215,6 +215,27 @@ impl LogSink for RerunSink {
         self.report(r);
     }
 
+    fn mask(&mut self, name: &str, width: u32, height: u32, values: &[f32]) {
+        if values.len() != (width * height) as usize {
+            return;
+        }
+        // At the colour image's resolution, like the segmentation, so the views overlay.
+        let k = if self.image_width >= width && self.image_width.is_multiple_of(width) {
+            self.image_width / width
+        } else {
+            1
+        };
+        let (w, h) = (width * k, height * k);
+        let bytes: Vec<u8> = (0..h)
+            .flat_map(|r| (0..w).map(move |c| (r / k) * width + c / k))
+            .map(|i| (values[i as usize].clamp(0.0, 1.0) * 255.0).round() as u8)
+            .collect();
+        let image =
+            rerun::Image::from_color_model_and_bytes(bytes, [w, h], rerun::ColorModel::L, rerun::ChannelDatatype::U8);
+        let r = self.rec.log(format!("world/camera/{name}_mask"), &image);
+        self.report(r);
+    }
+
     fn hand_keypoint(&mut self, u: f64, v: f64, confidence: f64) {
         let points = rerun::Points2D::new([[u as f32, v as f32]])
             .with_radii([4.0])
