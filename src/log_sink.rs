@@ -33,6 +33,11 @@ pub trait LogSink {
     /// The registered depth image.
     fn depth(&mut self, _depth: &DepthImage) {}
 
+    /// Which pixels of the next [`LogSink::semantics`] image an imprinted
+    /// head row wins (`width × height` of that image), so that viewers can
+    /// show them as their own label. Only called once the head has one.
+    fn imprinted_pixels(&mut self, _width: u32, _height: u32, _won: &[bool]) {}
+
     /// The scene model's output: classes and traversability.
     fn semantics(&mut self, _semantics: &SemanticImage) {}
 

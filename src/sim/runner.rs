@@ -26,7 +26,7 @@ use crate::costmap::{
     NO_INFORMATION, PlantLayer, StaticLayer,
 };
 use crate::frame::{Frame, SemanticClass};
-use crate::head::CosineHead;
+use crate::head::{CosineHead, RowOrigin};
 use crate::imprint::ImprintError;
 use crate::keyframes::Keyframe;
 use crate::log_sink::{EventLevel, LogSink, NullSink};
@@ -428,6 +428,19 @@ fn run_inner(
             }
         };
         times[1].push(clock.elapsed().as_secs_f64() * 1e3);
+        if let (Labeller::Network { refiner, .. }, Some(kf)) = (&labeller, &keyframe)
+            && refiner.head().imprinted_rows() > 0
+        {
+            let rows = refiner.head().rows();
+            let won: Vec<bool> = refiner
+                .head()
+                .winning_rows(&kf.output)
+                .map_err(|e| pipeline(&e))?
+                .iter()
+                .map(|&r| rows[r as usize].origin == RowOrigin::Imprinted)
+                .collect();
+            sink.imprinted_pixels(frame.semantics.width(), frame.semantics.height(), &won);
+        }
         sink.semantics(&frame.semantics);
         let clock = Instant::now();
         map.integrate(&frame).map_err(|e| pipeline(&e))?;

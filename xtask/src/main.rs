@@ -5,7 +5,9 @@
 //!   download cannot work here) and unpacks its shared libraries into
 //!   `target/onnxruntime/`. Skipped when they are there or when
 //!   `ORT_DYLIB_PATH` names an existing file.
-//! - `demo [ARGS]` runs setup, then the greenhouse demo (release build).
+//! - `demo [ARGS]` runs setup, then the greenhouse demo (release build);
+//!   with `--rerun FILE.rrd` or `--rerun-connect URL` the same scenario runs
+//!   through plantnav-rerun's runner and is recorded in Rerun.
 //! - `test [ARGS]` runs setup, then `cargo test --workspace [ARGS]`.
 
 use std::path::{Path, PathBuf};
@@ -79,7 +81,17 @@ fn main() -> ExitCode {
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup(),
         Some("demo") => setup().and_then(|_| {
-            run(cargo().args(["run", "--release", "-p", "plantnav-ort", "--example", "demo", "--"]).args(&args[1..]))
+            let rest = &args[1..];
+            if rest.iter().any(|a| a.starts_with("--rerun")) {
+                let runner = ["run", "--release", "-p", "plantnav-rerun", "--example", "run_scenario_rerun", "--"];
+                run(cargo()
+                    .args(runner)
+                    .arg("sim_scenarios/row_end_touch.toml")
+                    .args(["--out", "target/demo"])
+                    .args(rest))
+            } else {
+                run(cargo().args(["run", "--release", "-p", "plantnav-ort", "--example", "demo", "--"]).args(rest))
+            }
         }),
         Some("test") => setup().and_then(|_| run(cargo().args(["test", "--workspace"]).args(&args[1..]))),
         _ => Err("usage: cargo xtask setup | demo [ARGS] | test [ARGS]".into()),

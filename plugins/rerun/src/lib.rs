@@ -49,13 +49,15 @@ pub struct RerunSink {
     rec: RecordingStream,
     warned: bool,
     image_width: u32,
+    /// Pixels of the next semantic image that imprinted rows win.
+    imprinted: Option<(u32, u32, Vec<bool>)>,
 }
 
 impl RerunSink {
     /// A sink over an existing stream (e.g. a memory stream in tests);
     /// logs the static parts (coordinates, annotation context, blueprint).
     pub fn new(rec: RecordingStream) -> Self {
-        let mut sink = Self { rec, warned: false, image_width: 0 };
+        let mut sink = Self { rec, warned: false, image_width: 0, imprinted: None };
         sink.log_static();
         sink
     }
@@ -191,6 +193,7 @@ impl LogSink for RerunSink {
             1
         };
         let (w, h) = (s.width() * k, s.height() * k);
+        let imprinted = self.imprinted.take().filter(|(iw, ih, _)| (*iw, *ih) == (s.width(), s.height()));
         let mut classes = Vec::with_capacity((w * h) as usize);
         let mut trav = Vec::with_capacity((w * h) as usize);
         for row in 0..h {
@@ -198,7 +201,12 @@ impl LogSink for RerunSink {
                 let (col, row) = (col / k, row / k);
                 let p = s.class_probs(col, row);
                 let best = (0..NUM_CLASSES).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0);
-                classes.push(best as u8);
+                let won = imprinted.as_ref().is_some_and(|(iw, _, m)| m[(row * iw + col) as usize]);
+                classes.push(if won && best == SemanticClass::Plant as usize {
+                    IMPRINTED_PLANT_LABEL as u8
+                } else {
+                    best as u8
+                });
                 trav.push((s.traversability(col, row) * 255.0).round() as u8);
             }
         }
@@ -213,6 +221,12 @@ impl LogSink for RerunSink {
             &rerun::Image::from_color_model_and_bytes(trav, [w, h], rerun::ColorModel::L, rerun::ChannelDatatype::U8),
         );
         self.report(r);
+    }
+
+    fn imprinted_pixels(&mut self, width: u32, height: u32, won: &[bool]) {
+        if won.len() == (width * height) as usize {
+            self.imprinted = Some((width, height, won.to_vec()));
+        }
     }
 
     fn mask(&mut self, name: &str, width: u32, height: u32, values: &[f32]) {
