@@ -36,8 +36,14 @@ def main() -> int:
     check(stats.returncode == 0 and len(stats.stdout) > 0, f"rerun rrd stats: {stats.stderr.strip()}")
 
     rows: Counter = Counter()
+    labels: set = set()
     for chunk in rrx.RrdReader(path).stream().to_chunks():
         rows[str(chunk.entity_path)] += chunk.num_rows
+        if str(chunk.entity_path) == "/world/camera/segmentation" and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            for image in batch.column("SegmentationImage:buffer").to_pylist():
+                if image:
+                    labels.update(image[0] if isinstance(image[0], list) else image)
     print("rows per entity:", dict(sorted(rows.items())))
     # The segmentation also holds its static annotation context: one more row.
     check(rows.get("/world/camera/segmentation", 0) == steps + 1, "segmentation rows")
@@ -54,6 +60,9 @@ def main() -> int:
     check("/world/camera/hand" in rows, "no hand keypoint")
     for mask in ["/world/camera/interaction_mask", "/world/camera/training_mask"]:
         check(rows.get(mask, 0) == refinements, f"{mask}: {rows.get(mask, 0)} rows, expected {refinements}")
+    # Pixels won by imprinted rows carry their own label (3) once a row exists.
+    if refinements > 0:
+        check(3 in labels, f"no imprinted-row label in the segmentation (labels {sorted(labels)})")
     # Every refinement attempt is reported, besides the stuck events.
     check(rows.get("/events", 0) >= refinements + 1, f"/events: {rows.get('/events', 0)} rows")
     print(f"{passed} passed, {failed} failed")
