@@ -139,6 +139,14 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+impl PixelPrediction {
+    /// Whether plant is the most probable class (ties go to plant).
+    pub fn is_plant(&self) -> bool {
+        let p = self.probs;
+        p[0] >= p[1] && p[0] >= p[2]
+    }
+}
+
 impl CosineHead {
     /// A head with `scale` and base rows; every base class needs a row.
     pub fn new(dim: usize, scale: f32, rows: Vec<HeadRow>) -> Result<Self, HeadError> {

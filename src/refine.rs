@@ -405,8 +405,7 @@ impl Refiner {
     }
 
     fn is_plant(&self, x: &[f32]) -> bool {
-        let p = self.head.predict(x).probs;
-        p[0] >= p[1] && p[0] >= p[2]
+        self.head.predict(x).is_plant()
     }
 
     /// Share of outside pixels the row turns into plant, for each threshold.
@@ -424,7 +423,7 @@ impl Refiner {
                 }
                 outside += 1;
                 let now = self.head.predict(x);
-                if now.probs[0] >= now.probs[1] && now.probs[0] >= now.probs[2] {
+                if now.is_plant() {
                     continue;
                 }
                 let c_new = dot(weight, x);

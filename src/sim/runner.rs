@@ -718,9 +718,9 @@ pub fn check_against_truth(head: &CosineHead, k: &Keyframe, truth: &RenderedFram
     for (i, &label) in truth.labels.iter().enumerate() {
         let Some(c) = SemanticClass::from_index(label as usize) else { continue };
         let (col, row) = (i as u32 % truth.width / stride, i as u32 / truth.width / stride);
-        let p = head.predict(k.output.features.pixel((row * fw + col) as usize)).probs;
+        let p = head.predict(k.output.features.pixel((row * fw + col) as usize));
         total[c as usize] += 1;
-        plant[c as usize] += usize::from(p[0] >= p[1] && p[0] >= p[2]);
+        plant[c as usize] += usize::from(p.is_plant());
     }
     let share = |c: usize| plant[c] as f64 / total[c].max(1) as f64;
     TruthCheck { plant_as_plant: share(0), obstacle_as_plant: share(1), ground_as_plant: share(2) }
@@ -794,8 +794,7 @@ fn named_plant_part(
             if v.occupancy() < map.config().sensor.occupied_threshold || passable {
                 continue;
             }
-            let centre =
-                Point3::new((f64::from(key.x) + 0.5) * s, (f64::from(key.y) + 0.5) * s, (f64::from(key.z) + 0.5) * s);
+            let centre = map.centre_of(key);
             let d = centre - origin;
             let Some(hit) = world.cast_ray(&origin, &d.normalize(), d.norm() + s) else { continue };
             let at = origin + d.normalize() * hit.toi;
