@@ -189,7 +189,7 @@ head = "{repo}/models/plantnav_scene.head.json"
 model = "{repo}/models/plantnav_scene.onnx"
 threads = 2
 
-[pipeline.costmap]
+[navigator.costmap]
 origin = [-1.0, -3.0]
 size = [6.0, 6.0]
 """

@@ -7,7 +7,8 @@
 //! [`VoxelMap`](voxel_map::VoxelMap) with Bayesian fusion, flattened by a
 //! stack of nav2-style [`costmap`] layers into a 2D costmap in which
 //! traversable plants are passable, and checked for a path by the
-//! [`planner`]. See `DESIGN.md` for the method and the data flow.
+//! [`planner`]; the [`navigator`] runs the whole loop. See `docs/DESIGN.md`
+//! for the method and the data flow.
 //!
 //! ```
 //! use nalgebra::Point3;
@@ -51,11 +52,11 @@ pub mod head;
 pub mod imprint;
 pub mod keyframes;
 pub mod log_sink;
-pub mod metrics;
+pub mod navigator;
 pub mod planner;
+pub mod progress;
 pub mod refine;
 pub mod scene_model;
-pub mod sim;
 pub mod synthetic;
 pub mod touch;
 pub mod voxel_map;

@@ -75,3 +75,50 @@ pub trait LogSink {
 pub struct NullSink;
 
 impl LogSink for NullSink {}
+
+/// A borrowed sink is a sink: a driver lends its sink to a
+/// [`Navigator`](crate::navigator::Navigator) for one run.
+impl<T: LogSink + ?Sized> LogSink for &mut T {
+    fn set_time(&mut self, frame: u64, seconds: f64) {
+        (**self).set_time(frame, seconds);
+    }
+    fn camera(&mut self, intrinsics: &PinholeIntrinsics, t_map_camera: &Isometry3<f64>) {
+        (**self).camera(intrinsics, t_map_camera);
+    }
+    fn rgb(&mut self, width: u32, height: u32, rgb: &[[u8; 3]]) {
+        (**self).rgb(width, height, rgb);
+    }
+    fn depth(&mut self, depth: &DepthImage) {
+        (**self).depth(depth);
+    }
+    fn imprinted_pixels(&mut self, width: u32, height: u32, won: &[bool]) {
+        (**self).imprinted_pixels(width, height, won);
+    }
+    fn semantics(&mut self, semantics: &SemanticImage) {
+        (**self).semantics(semantics);
+    }
+    fn hand_keypoint(&mut self, u: f64, v: f64, confidence: f64) {
+        (**self).hand_keypoint(u, v, confidence);
+    }
+    fn mask(&mut self, name: &str, width: u32, height: u32, values: &[f32]) {
+        (**self).mask(name, width, height, values);
+    }
+    fn voxels(&mut self, map: &VoxelMap, changed: &[(i32, i32)]) {
+        (**self).voxels(map, changed);
+    }
+    fn costmap(&mut self, costmap: &Costmap2D) {
+        (**self).costmap(costmap);
+    }
+    fn robot(&mut self, t_map_base: &Isometry3<f64>, footprint: [f64; 2]) {
+        (**self).robot(t_map_base, footprint);
+    }
+    fn path(&mut self, waypoints: &[(f64, f64)]) {
+        (**self).path(waypoints);
+    }
+    fn event(&mut self, level: EventLevel, text: &str) {
+        (**self).event(level, text);
+    }
+    fn timing(&mut self, stage: &str, ms: f64) {
+        (**self).timing(stage, ms);
+    }
+}

@@ -1,5 +1,5 @@
 //! Online refinement: touch frames → masks → imprinting → safety guard →
-//! replay. DESIGN.md steps 6–8.
+//! replay. docs/DESIGN.md, "The method as implemented", steps 5–9.
 //!
 //! The [`Refiner`] owns the cosine head and the keyframe cache. The caller
 //! feeds it every frame ([`Refiner::observe`]); while a person touches the
@@ -225,6 +225,15 @@ struct TouchFrame {
     mask: Vec<bool>,
 }
 
+/// What [`Refiner::touch`] saw in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TouchFrameReport {
+    /// The hand lifted into the map; `None` without confident keypoint or valid depth.
+    pub hand: Option<nalgebra::Point3<f64>>,
+    /// Depth pixels in interacted voxels in this frame.
+    pub mask_pixels: usize,
+}
+
 /// The online refinement state: the head, the cache, the touch frames.
 pub struct Refiner {
     config: RefineConfig,
@@ -255,7 +264,7 @@ pub fn frame_for(head: &CosineHead, k: &Keyframe) -> Result<Frame, HeadError> {
     })
 }
 
-/// The training mask `M` of one frame (DESIGN.md step 7): the interaction
+/// The training mask `M` of one frame (docs/DESIGN.md, method step 6): the interaction
 /// mask (`width × height`, the depth image's size) brought to feature
 /// resolution by area, keeping per `mode` only the feature pixels `head`
 /// does not call plant (false negatives) or only those it does.
@@ -322,18 +331,33 @@ impl Refiner {
 
     /// A frame with the touching hand: marks the voxels around the hand
     /// (when its depth is valid), then keeps the frame as a touch frame when
-    /// its interaction mask is not empty. Returns the mask's pixel count.
-    pub fn touch(&mut self, map: &mut VoxelMap, hand: &HandKeypoint, k: &Keyframe) -> Result<usize, RefineError> {
-        mark_touch(map, hand, &k.depth, &k.intrinsics, &k.t_map_camera, &self.config.touch, k.stamp)?;
+    /// its interaction mask is not empty.
+    pub fn touch(
+        &mut self,
+        map: &mut VoxelMap,
+        hand: &HandKeypoint,
+        k: &Keyframe,
+    ) -> Result<TouchFrameReport, RefineError> {
+        let touch = mark_touch(map, hand, &k.depth, &k.intrinsics, &k.t_map_camera, &self.config.touch, k.stamp)?;
         let mask = interaction_mask(map, &k.depth, &k.intrinsics, &k.t_map_camera);
-        let n = mask.iter().filter(|m| **m).count();
-        if n > 0 {
+        let mask_pixels = mask.iter().filter(|m| **m).count();
+        if mask_pixels > 0 {
             self.touches.push(TouchFrame { keyframe: k.clone(), mask });
             if self.touches.len() > self.config.frames {
                 self.touches.remove(0);
             }
         }
-        Ok(n)
+        Ok(TouchFrameReport { hand: touch.map(|t| t.point), mask_pixels })
+    }
+
+    /// Replaces the head (same D), forgets collected touch frames and
+    /// replays the cache through the new head.
+    pub fn replace_head(&mut self, head: CosineHead, map: &mut VoxelMap) -> Result<(), RefineError> {
+        self.head.check_dim(head.dim())?;
+        self.head = head;
+        self.touches.clear();
+        self.replay(map)?;
+        Ok(())
     }
 
     /// Whether enough touch frames are collected to refine.

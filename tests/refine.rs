@@ -118,7 +118,7 @@ fn touch_imprint_replay_clears_the_plant_and_keeps_the_box() {
 
     for i in 0..5 {
         let k = keyframe(&s, 10.0 + f64::from(i));
-        let n = refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+        let n = refiner.touch(&mut map, &hand(&s, &k), &k).unwrap().mask_pixels;
         assert!(n > 0, "the touch marks voxels the camera sees");
     }
     assert!(refiner.ready());

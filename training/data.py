@@ -23,7 +23,7 @@ NUM_CLASSES = 3
 def export(out, count, seed, varieties, repo):
     """Renders a dataset with the Rust simulator (deterministic by seed)."""
     cmd = [
-        "cargo", "run", "--release", "--quiet", "--example", "export_dataset", "--",
+        "cargo", "run", "--release", "--quiet", "-p", "plantnav-sim", "--example", "export_dataset", "--",
         "--out", out, "--count", str(count), "--seed", str(seed), "--varieties", varieties,
     ]
     subprocess.run(cmd, cwd=repo, check=True)

@@ -1,4 +1,4 @@
-"""NumPy reference for WI-MAP and WI-RAP (DESIGN.md step 8), and the golden
+"""NumPy reference for WI-MAP and WI-RAP (docs/DESIGN.md, method step 7), and the golden
 file the Rust test `tests/imprint.rs` compares against.
 
     python training/imprint_reference.py tests/data/imprint_golden.json

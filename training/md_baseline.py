@@ -18,7 +18,7 @@ steps and samples resident memory every millisecond.
         --model models/plantnav_scene.onnx --head models/plantnav_scene.head.json \
         --out target/evaluation/md.json
 
-`cargo run --release -p plantnav-ort --example evaluate` writes the set and
+`cargo run --release -p plantnav-eval --example evaluate` writes the set and
 runs this script.
 """
 

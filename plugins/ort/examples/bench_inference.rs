@@ -12,12 +12,17 @@ use plantnav::costmap::{CostmapGeometry, InflationLayer, LayeredCostmap, PlantLa
 use plantnav::frame::Frame;
 use plantnav::head::CosineHead;
 use plantnav::scene_model::{RgbImage, SceneModel};
-use plantnav::sim::dataset::DatasetConfig;
-use plantnav::sim::robot::Robot;
-use plantnav::sim::scenario::Scenario;
-use plantnav::sim::{CameraRig, RenderedFrame, Renderer};
 use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
-use plantnav_ort::{OrtConfig, OrtSceneModel, shipped};
+use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
+use plantnav_sim::dataset::DatasetConfig;
+use plantnav_sim::robot::Robot;
+use plantnav_sim::scenario::Scenario;
+use plantnav_sim::{CameraRig, RenderedFrame, Renderer};
+
+/// The repository's shipped model.
+fn shipped() -> ModelFiles {
+    ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
+}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
@@ -26,13 +31,13 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let runs = 30;
-    let head = CosineHead::load(shipped::HEAD.as_ref())?;
+    let head = CosineHead::load(&shipped().head)?;
     for (w, h) in [(320, 240), (640, 480)] {
         let config = DatasetConfig { width: w, height: h, ..Default::default() };
         let sample = config.sample(7, 0)?;
         let rgb = RgbImage::new(w, h, sample.frame.rgb.clone())?;
         for threads in [1, 2] {
-            let mut model = OrtSceneModel::load(&OrtConfig { threads, ..OrtConfig::new(shipped::MODEL) })?;
+            let mut model = OrtSceneModel::load(&OrtConfig { threads, ..OrtConfig::new(shipped().onnx) })?;
             model.infer(&rgb)?;
             let times: Vec<f64> = (0..runs)
                 .map(|_| {
@@ -58,7 +63,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (renderer.render(&world, &rig, i as u64), rig)
         })
         .collect();
-    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL))?;
+    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx))?;
     let mut map = VoxelMap::new(VoxelMapConfig { voxel_size: 0.05, ..Default::default() })?;
     let mut costmap = LayeredCostmap::new(CostmapGeometry::new(-0.9, -3.0, 0.05, 166, 120)?);
     costmap.add_layer(PlantLayer::new(Default::default())).add_layer(InflationLayer::new(Default::default()));

@@ -14,12 +14,17 @@ use plantnav::imprint::{ImprintMethod, ImprintPair, imprint};
 use plantnav::keyframes::Keyframe;
 use plantnav::refine::{RefineConfig, Refiner};
 use plantnav::scene_model::{RgbImage, SceneModel, SceneOutput};
-use plantnav::sim::robot::Robot;
-use plantnav::sim::scenario::Scenario;
-use plantnav::sim::{CameraRig, Renderer};
 use plantnav::touch::coverage;
 use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
-use plantnav_ort::{OrtConfig, OrtSceneModel, shipped};
+use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
+use plantnav_sim::robot::Robot;
+use plantnav_sim::scenario::Scenario;
+use plantnav_sim::{CameraRig, Renderer};
+
+/// The repository's shipped model.
+fn shipped() -> ModelFiles {
+    ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
+}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
@@ -45,8 +50,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let world = scenario.world.build()?;
     let k = PinholeIntrinsics::from_fov(87f64.to_radians(), 320, 240)?;
     let renderer = Renderer { seed: 5, ..Default::default() };
-    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL))?;
-    let head = CosineHead::load(shipped::HEAD.as_ref())?;
+    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx))?;
+    let head = CosineHead::load(&shipped().head)?;
     // The stuck robot's view, 10 noisy frames; the mask: ground-truth flowering pixels.
     let robot = Robot::new(scenario.spec.robot.body, scenario.spec.robot.start);
     let rig = CameraRig { intrinsics: k, t_map_camera: robot.t_map_camera() };

@@ -13,9 +13,9 @@ use clap::Parser;
 use plantnav::head::CosineHead;
 use plantnav::imprint::ImprintMethod;
 use plantnav::log_sink::NullSink;
-use plantnav::sim::runner::{RunOptions, run_with_model};
-use plantnav::sim::scenario::{ModelSpec, Scenario};
-use plantnav_ort::{OrtConfig, OrtSceneModel, shipped};
+use plantnav_ort::{OrtConfig, OrtSceneModel};
+use plantnav_sim::runner::{RunOptions, run_with_model};
+use plantnav_sim::scenario::{ModelSpec, Scenario};
 
 #[derive(Parser)]
 #[command(about = "plantnav greenhouse demo: stuck, touch, imprint, path cleared")]
@@ -24,10 +24,10 @@ struct Args {
     #[arg(default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../../sim_scenarios/row_end_touch.toml"))]
     scenario: PathBuf,
     /// The ONNX model.
-    #[arg(long, default_value = shipped::MODEL)]
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/plantnav_scene.onnx"))]
     model: PathBuf,
     /// The cosine head to start from (a refined head saved earlier reloads here).
-    #[arg(long, default_value = shipped::HEAD)]
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/plantnav_scene.head.json"))]
     head: PathBuf,
     /// Imprinting: rap (WI-RAP) or map (WI-MAP); default: the scenario's.
     #[arg(long)]

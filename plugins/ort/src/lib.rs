@@ -28,8 +28,6 @@
 
 #![warn(missing_docs)]
 
-pub mod evaluation;
-
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -177,14 +175,39 @@ impl OrtConfig {
     }
 }
 
-/// The model and head shipped in `models/` of this workspace.
-pub mod shipped {
-    /// `models/plantnav_scene.onnx`.
-    pub const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/plantnav_scene.onnx");
-    /// `models/plantnav_scene.head.json`.
-    pub const HEAD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/plantnav_scene.head.json");
-    /// `models/plantnav_scene.golden.json`: an input and ONNX Runtime's (Python) outputs.
-    pub const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/plantnav_scene.golden.json");
+/// The files of a trained scene model as `training/train.py` writes them
+/// into one folder: `plantnav_scene.onnx`, its head and its golden file.
+///
+/// The library bakes in no source-tree path: name the folder, or set
+/// [`ModelFiles::ENV`] (the repository's `models/` holds the shipped model).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelFiles {
+    /// `plantnav_scene.onnx`.
+    pub onnx: PathBuf,
+    /// `plantnav_scene.head.json`: the cosine head.
+    pub head: PathBuf,
+    /// `plantnav_scene.golden.json`: an input and ONNX Runtime's (Python) outputs.
+    pub golden: PathBuf,
+}
+
+impl ModelFiles {
+    /// The environment variable naming the model folder.
+    pub const ENV: &str = "PLANTNAV_MODEL_DIR";
+
+    /// The files in `dir`.
+    pub fn in_dir(dir: impl AsRef<Path>) -> Self {
+        let dir = dir.as_ref();
+        Self {
+            onnx: dir.join("plantnav_scene.onnx"),
+            head: dir.join("plantnav_scene.head.json"),
+            golden: dir.join("plantnav_scene.golden.json"),
+        }
+    }
+
+    /// The files in the folder [`ModelFiles::ENV`] names; `None` when it is unset.
+    pub fn from_env() -> Option<Self> {
+        std::env::var_os(Self::ENV).filter(|d| !d.is_empty()).map(Self::in_dir)
+    }
 }
 
 /// Where the ONNX Runtime library is looked for: `ORT_DYLIB_PATH`, else

@@ -2,18 +2,21 @@
 //! class at least 90 % pixel accuracy, through the Rust code path (ort +
 //! CosineHead), at full resolution (the 1/4 map read by nearest pixel).
 
-use std::path::Path;
-
 use plantnav::head::CosineHead;
 use plantnav::scene_model::{RgbImage, SceneModel};
-use plantnav::sim::dataset::DatasetConfig;
-use plantnav::sim::render::NO_LABEL;
-use plantnav_ort::{OrtConfig, OrtSceneModel, shipped};
+use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
+use plantnav_sim::dataset::DatasetConfig;
+use plantnav_sim::render::NO_LABEL;
+
+/// The repository's shipped model.
+fn shipped() -> ModelFiles {
+    ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
+}
 
 #[test]
 fn at_least_90_percent_per_class_on_the_common_variety() {
-    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL)).unwrap();
-    let head = CosineHead::load(Path::new(shipped::HEAD)).unwrap();
+    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx)).unwrap();
+    let head = CosineHead::load(&shipped().head).unwrap();
     // Seed 7: neither the training (1) nor the model card's held-out set (2).
     let config = DatasetConfig { variety_weights: [1.0, 0.0, 0.0, 0.0], ..Default::default() };
     let (mut correct, mut total) = ([0usize; 3], [0usize; 3]);

@@ -1,11 +1,14 @@
 //! The shipped model through ONNX Runtime from Rust: same numbers as Python,
 //! and models that do not fit are errors.
 
-use std::path::Path;
-
 use plantnav::head::CosineHead;
 use plantnav::scene_model::{RgbImage, SceneModel, SceneModelError};
-use plantnav_ort::{ExecutionProvider, OrtConfig, OrtError, OrtSceneModel, shipped};
+use plantnav_ort::{ExecutionProvider, ModelFiles, OrtConfig, OrtError, OrtSceneModel};
+
+/// The repository's shipped model.
+fn shipped() -> ModelFiles {
+    ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
+}
 
 fn data(name: &str) -> String {
     format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"))
@@ -23,8 +26,8 @@ struct Golden {
 
 #[test]
 fn rust_matches_python_onnxruntime_on_the_golden_input() {
-    let golden: Golden = serde_json::from_str(&std::fs::read_to_string(shipped::GOLDEN).unwrap()).unwrap();
-    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL)).unwrap();
+    let golden: Golden = serde_json::from_str(&std::fs::read_to_string(shipped().golden).unwrap()).unwrap();
+    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx)).unwrap();
     let out = model.infer(&RgbImage::from_interleaved(golden.width, golden.height, &golden.rgb).unwrap()).unwrap();
     let [_, d, h, w] = golden.features_shape[..] else { panic!("rank 4") };
     assert_eq!((out.features.dim(), out.features.height() as usize, out.features.width() as usize), (d, h, w));
@@ -41,8 +44,8 @@ fn rust_matches_python_onnxruntime_on_the_golden_input() {
 
 #[test]
 fn the_shipped_head_fits_the_shipped_model() {
-    let model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL)).unwrap();
-    let head = CosineHead::load(Path::new(shipped::HEAD)).unwrap();
+    let model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx)).unwrap();
+    let head = CosineHead::load(&shipped().head).unwrap();
     model.check_head(&head).unwrap();
     assert_eq!(model.feature_dim(), head.dim());
     assert_eq!(model.stride(), 4);
@@ -66,14 +69,14 @@ fn models_that_do_not_fit_are_errors() {
 
     // A well-formed model with D = 16 against the shipped head (D = 32).
     let model = OrtSceneModel::load(&OrtConfig::new(data("dim16.onnx"))).unwrap();
-    let head = CosineHead::load(Path::new(shipped::HEAD)).unwrap();
+    let head = CosineHead::load(&shipped().head).unwrap();
     let e = model.check_head(&head).unwrap_err();
     assert!(matches!(e, OrtError::HeadMismatch { model_dim: 16, head_dim: 32, .. }), "{e}");
 }
 
 #[test]
 fn images_the_network_cannot_take_are_errors() {
-    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL)).unwrap();
+    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx)).unwrap();
     let odd = RgbImage::new(324, 240, vec![[0; 3]; 324 * 240]).unwrap();
     assert!(matches!(model.infer(&odd), Err(SceneModelError::SizeNotMultiple { multiple: 8, .. })));
     let a = RgbImage::new(16, 16, vec![[0; 3]; 256]).unwrap();
@@ -87,7 +90,7 @@ fn images_the_network_cannot_take_are_errors() {
 #[test]
 fn a_missing_gpu_provider_is_an_error_unless_fallback_is_asked_for() {
     // The PyPI wheel is a CPU build: CUDA cannot register.
-    let mut config = OrtConfig::new(shipped::MODEL);
+    let mut config = OrtConfig::new(shipped().onnx);
     config.provider = ExecutionProvider::Cuda { device_id: 0 };
     match OrtSceneModel::load(&config) {
         Err(OrtError::Provider { provider, .. }) => assert_eq!(provider, "cuda"),

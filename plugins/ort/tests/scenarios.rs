@@ -11,17 +11,22 @@ use std::path::Path;
 use plantnav::head::CosineHead;
 use plantnav::imprint::ImprintMethod;
 use plantnav::log_sink::NullSink;
-use plantnav::sim::runner::{Report, RunOptions, run_with_model};
-use plantnav::sim::scenario::{ModelSpec, Scenario};
-use plantnav_ort::{OrtConfig, OrtSceneModel, shipped};
+use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
+use plantnav_sim::runner::{Report, RunOptions, run_with_model};
+use plantnav_sim::scenario::{ModelSpec, Scenario};
+
+/// The repository's shipped model.
+fn shipped() -> ModelFiles {
+    ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
+}
 
 fn scenario(name: &str) -> Scenario {
     Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim_scenarios").join(name)).unwrap()
 }
 
 fn run(scenario: &Scenario) -> Report {
-    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL)).unwrap();
-    let head = CosineHead::load(Path::new(shipped::HEAD)).unwrap();
+    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx)).unwrap();
+    let head = CosineHead::load(&shipped().head).unwrap();
     let report = run_with_model(scenario, &RunOptions::default(), &mut NullSink, &mut model, head).unwrap();
     print!("{report}");
     report

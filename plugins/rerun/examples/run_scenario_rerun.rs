@@ -13,11 +13,15 @@ use std::path::PathBuf;
 use clap::Parser;
 use plantnav::head::CosineHead;
 use plantnav::log_sink::{LogSink, NullSink};
-use plantnav::sim::SimError;
-use plantnav::sim::runner::{Report, RunOptions, run_with_model, run_with_sink};
-use plantnav::sim::scenario::{ModelSpec, Scenario};
-use plantnav_ort::{OrtConfig, OrtSceneModel, shipped};
+use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
 use plantnav_rerun::RerunSink;
+use plantnav_sim::runner::{Report, RunOptions, run_with_model, run_with_sink};
+use plantnav_sim::scenario::{ModelSpec, Scenario};
+
+/// The repository's shipped model.
+fn shipped() -> ModelFiles {
+    ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
+}
 
 #[derive(Parser)]
 #[command(about = "Run a plantnav simulator scenario, optionally recorded in Rerun")]
@@ -39,14 +43,17 @@ struct Args {
 }
 
 /// An oracle scenario as it is; a network scenario with the shipped model.
-fn run(path: &std::path::Path, options: &RunOptions, sink: &mut dyn LogSink) -> Result<(Scenario, Report), SimError> {
+fn run(
+    path: &std::path::Path,
+    options: &RunOptions,
+    sink: &mut dyn LogSink,
+) -> Result<(Scenario, Report), Box<dyn std::error::Error>> {
     let scenario = Scenario::load(path)?;
     let report = match &scenario.spec.model {
         ModelSpec::Oracle(_) => run_with_sink(&scenario, options, sink)?,
         ModelSpec::Network(_) => {
-            let pipeline = |e: &dyn std::fmt::Display| SimError::Pipeline(e.to_string());
-            let mut model = OrtSceneModel::load(&OrtConfig::new(shipped::MODEL)).map_err(|e| pipeline(&e))?;
-            let head = CosineHead::load(shipped::HEAD.as_ref()).map_err(|e| pipeline(&e))?;
+            let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx))?;
+            let head = CosineHead::load(&shipped().head)?;
             run_with_model(&scenario, options, sink, &mut model, head)?
         }
     };

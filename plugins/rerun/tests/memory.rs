@@ -3,9 +3,9 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use plantnav::sim::runner::{RunOptions, run_file_with_sink};
 use plantnav_rerun::RerunSink;
 use plantnav_rerun::rerun::log::{Chunk, LogMsg};
+use plantnav_sim::runner::{RunOptions, run_file_with_sink};
 
 #[test]
 fn a_scenario_run_logs_every_stage() {

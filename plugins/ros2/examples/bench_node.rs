@@ -6,11 +6,13 @@
 use std::path::Path;
 use std::time::Instant;
 
+use plantnav::navigator::{CostmapConfig, NavigatorConfig};
 use plantnav_ros2::config::{NodeConfig, PublishConfig};
 use plantnav_ros2::convert;
 use plantnav_ros2::core::{Incoming, NodeCore};
-use plantnav_ros2::pipeline::{CostmapConfig, PipelineConfig};
-use plantnav_ros2::sim_camera::crate_frames;
+#[path = "../tests/support/sim_camera.rs"]
+mod sim_camera;
+use sim_camera::crate_frames;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
@@ -20,9 +22,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let config = NodeConfig {
-        pipeline: PipelineConfig {
+        navigator: NavigatorConfig {
             costmap: CostmapConfig { origin: [-10.0, -10.0], size: [20.0, 20.0], ..CostmapConfig::default() },
-            ..PipelineConfig::default()
+            ..NavigatorConfig::default()
         },
         publish: PublishConfig { voxels_every: 0, ..PublishConfig::default() },
         ..NodeConfig::new(repo.join("models/plantnav_scene.onnx"), repo.join("models/plantnav_scene.head.json"))

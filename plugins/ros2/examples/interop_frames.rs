@@ -8,8 +8,10 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use plantnav_ros2::sim_camera::{crate_frames, crate_scene};
+#[path = "../tests/support/sim_camera.rs"]
+mod sim_camera;
 use serde_json::json;
+use sim_camera::{crate_frames, crate_scene};
 
 #[derive(Parser)]
 struct Args {

@@ -6,8 +6,8 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use plantnav_ort::OrtConfig;
 use serde::{Deserialize, Serialize};
 
-use crate::pipeline::PipelineConfig;
 use crate::sync::SyncConfig;
+use plantnav::navigator::NavigatorConfig;
 
 /// Topic names (absolute, or relative to the node's namespace).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -154,7 +154,7 @@ pub struct NodeConfig {
     pub sync: SyncConfig,
     /// Mapping, costmap, refinement, planning.
     #[serde(default)]
-    pub pipeline: PipelineConfig,
+    pub navigator: NavigatorConfig,
     /// Publications.
     #[serde(default)]
     pub publish: PublishConfig,
@@ -187,6 +187,9 @@ pub enum NodeError {
     /// The model or head.
     #[error("{0}")]
     Model(String),
+    /// The navigator refused its settings.
+    #[error(transparent)]
+    Navigator(#[from] plantnav::navigator::NavigatorError),
 }
 
 pub(crate) fn ros(e: impl std::fmt::Display) -> NodeError {
@@ -204,7 +207,7 @@ impl NodeConfig {
             topics: Topics::default(),
             pose: PoseSource::default(),
             sync: SyncConfig::default(),
-            pipeline: PipelineConfig::default(),
+            navigator: NavigatorConfig::default(),
             publish: PublishConfig::default(),
         }
     }
@@ -222,6 +225,7 @@ impl NodeConfig {
             }
         }
         c.sync.validate().map_err(bad)?;
+        c.navigator.validate().map_err(|e| bad(format!("navigator.{e}")))?;
         Ok(c)
     }
 }

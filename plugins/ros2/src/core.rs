@@ -1,6 +1,8 @@
 //! What the node does with each message, without DDS: messages in
 //! ([`Incoming`]), messages to publish out ([`Outgoing`]). The DDS side
-//! (`node.rs`) only moves them; tests drive this directly.
+//! (`node.rs`) only moves them; tests drive this directly. Everything a
+//! robot does with a frame is plantnav's [`Navigator`]; this file converts
+//! messages and turns its events into JSON.
 //!
 //! Events are `std_msgs/String` carrying one JSON object each, with an
 //! `"event"` field:
@@ -8,16 +10,23 @@
 //! - `{"event": "stuck", "stamp", "reason": "no_path", "blocking_points": [[x, y], …]}`
 //!   — no path to the goal; the cells (map frame, metres) that block it;
 //! - `{"event": "unstuck", "stamp", "path_length"}` — a path exists again;
-//! - `{"event": "refined", "stamp", "method", "guard", "row", "interaction_pixels", "replayed_frames"}`
-//!   — a touch refined the model;
+//! - `{"event": "refined", "stamp", "method", "guard", "row", "interaction_pixels", "replayed_frames",
+//!   "cells_cleared", "path_open"}` — a touch refined the model (`row` null: the guard rejected it);
+//! - `{"event": "touch_ignored", "stamp", "reason"}` — a hand keypoint taught nothing
+//!   (`no_frame`, `no_hand_depth`, `already_plant`);
+//! - `{"event": "plan_failed", "stamp", "reason"}` — the planner cannot run (the robot
+//!   or the goal off the costmap), once until it runs again;
 //! - `{"event": "dropped", "reason"}` — a message was unusable (at most one
 //!   a second, with the count since the last).
 
 use std::time::Instant;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point2, Vector3};
 use plantnav::camera::PinholeIntrinsics;
 use plantnav::head::CosineHead;
+use plantnav::navigator::{
+    BasePose, NavEvent, Navigator, NavigatorError, SensorFrame, StuckReason, TouchIgnoredReason,
+};
 use plantnav::scene_model::SceneModel;
 use plantnav_ort::OrtSceneModel;
 use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped};
@@ -33,8 +42,7 @@ use tracing::warn;
 use crate::config::PoseSource;
 use crate::config::{NodeConfig, NodeError};
 use crate::convert::{self, InputError};
-use crate::pipeline::{Pipeline, Reachability};
-use crate::sync::FrameSync;
+use crate::sync::{FrameSync, SyncedFrame};
 use crate::tf::TfBuffer;
 
 /// A message that arrived.
@@ -91,10 +99,11 @@ pub struct NodeCore {
     tf: Option<TfBuffer>,
     /// Colour stamps (and frame ids) still waiting for their TF pose, oldest first.
     pending_tf: std::collections::VecDeque<(f64, String)>,
-    pipeline: Pipeline,
+    model: Box<dyn SceneModel + Send>,
+    navigator: Navigator<'static>,
     sync: FrameSync,
     intrinsics: Option<PinholeIntrinsics>,
-    stuck: bool,
+    plan_failed: bool,
     stats: NodeStats,
     dropped_since_event: u64,
     last_drop_event: Option<Instant>,
@@ -115,8 +124,8 @@ impl NodeCore {
         model: Box<dyn SceneModel + Send>,
         head: CosineHead,
     ) -> Result<Self, NodeError> {
-        let pipeline =
-            Pipeline::new(config.pipeline.clone(), model, head).map_err(|e| NodeError::Model(e.to_string()))?;
+        head.check_dim(model.feature_dim()).map_err(|e| NodeError::Model(e.to_string()))?;
+        let navigator = Navigator::new(config.navigator)?.with_head(head)?;
         let t = &config.topics;
         let pose_topic = match config.pose {
             PoseSource::PoseStamped => &t.camera_pose,
@@ -133,10 +142,11 @@ impl NodeCore {
             pending_tf: std::collections::VecDeque::new(),
             mount: config.pose.mount(),
             config,
-            pipeline,
+            model,
+            navigator,
             sync,
             intrinsics: None,
-            stuck: false,
+            plan_failed: false,
             stats: NodeStats::default(),
             dropped_since_event: 0,
             last_drop_event: None,
@@ -148,9 +158,9 @@ impl NodeCore {
         &self.config
     }
 
-    /// The pipeline (costmap, voxel map, head).
-    pub fn pipeline(&self) -> &Pipeline {
-        &self.pipeline
+    /// The navigator (costmap, voxel map, head, stuck state).
+    pub fn navigator(&self) -> &Navigator<'static> {
+        &self.navigator
     }
 
     /// Counts so far.
@@ -180,10 +190,12 @@ impl NodeCore {
         let t = self.config.topics.clone();
         let result: Result<(), InputError> = match message {
             Incoming::CameraInfo(m) => convert::intrinsics(&t.camera_info, &m).map(|k| self.intrinsics = Some(k)),
-            Incoming::Goal(m) => convert::goal(&t.goal, &m).map(|g| {
-                self.pipeline.set_goal(g);
-                out.push(event(json!({ "event": "goal", "x": g.0, "y": g.1 })));
-            }),
+            Incoming::Goal(m) => {
+                convert::goal(&t.goal, &m).map(|g| match self.navigator.set_goal(Point2::new(g.0, g.1)) {
+                    Ok(()) => out.push(event(json!({ "event": "goal", "x": g.0, "y": g.1 }))),
+                    Err(e) => self.drop_input(&e, &mut out),
+                })
+            }
             Incoming::Colour(m) => convert::stamp_of(&t.colour, &m.header)
                 .and_then(|s| Ok((s, convert::rgb_image(&t.colour, &m)?)))
                 .and_then(|(s, rgb)| {
@@ -279,61 +291,141 @@ impl NodeCore {
                 continue;
             };
             let stamp = frame.stamp;
-            match self.pipeline.process(frame, &k) {
-                Ok(report) => {
+            match self.process(frame, k) {
+                Ok(mut events) => {
                     self.stats.frames += 1;
-                    self.publish(stamp, &report.reachability, out);
+                    events.extend(self.plan(stamp, out));
+                    self.publish(stamp, events, out);
                 }
                 Err(e) => self.drop_input(&e, out),
             }
         }
     }
 
-    fn touch(&mut self, hand: &plantnav::touch::HandKeypoint, stamp: f64, out: &mut Vec<Outgoing>) {
-        match self.pipeline.hand(hand, stamp) {
-            Ok(Some(report)) => {
-                self.stats.refinements += 1;
-                out.push(event(json!({
-                    "event": "refined", "stamp": stamp, "method": report.method.name(),
-                    "guard": report.guard.to_string(), "row": report.row,
-                    "interaction_pixels": report.interaction_pixels,
-                    "replayed_frames": report.replayed_frames,
-                })));
-                let reach = self.pipeline.reachability();
-                self.publish(stamp, &reach, out);
+    /// One matched frame through the navigator.
+    fn process(&mut self, frame: SyncedFrame, k: PinholeIntrinsics) -> Result<Vec<NavEvent>, FrameError> {
+        let (c, d, i) =
+            ((frame.rgb.width(), frame.rgb.height()), (frame.depth.width(), frame.depth.height()), (k.width, k.height));
+        if c != d || c != i {
+            return Err(FrameError::Size { colour: c, depth: d, info: i });
+        }
+        self.navigator.set_base_pose(base_pose(&frame.t_map_camera, self.mount.as_ref()), frame.stamp)?;
+        let SyncedFrame { rgb, depth, t_map_camera, stamp } = frame;
+        let sensor = SensorFrame { rgb, depth, intrinsics: k, t_map_camera, stamp };
+        let update = self.navigator.observe_rgbd(self.model.as_mut(), sensor)?;
+        if let Some(NavEvent::FrameDropped { reason, .. }) = update.events.first() {
+            return Err(FrameError::Dropped(reason.clone()));
+        }
+        Ok(update.events)
+    }
+
+    /// Plans when there is a goal; a planner that cannot run is reported
+    /// once (not as "stuck": nothing blocks the way, the robot is lost).
+    fn plan(&mut self, stamp: f64, out: &mut Vec<Outgoing>) -> Vec<NavEvent> {
+        if self.navigator.goal().is_none() {
+            return Vec::new();
+        }
+        match self.navigator.plan() {
+            Ok(p) => {
+                self.plan_failed = false;
+                p.events
             }
+            Err(e) => {
+                if !self.plan_failed {
+                    warn!(reason = %e, "cannot plan");
+                    out.push(event(json!({ "event": "plan_failed", "stamp": stamp, "reason": e.to_string() })));
+                }
+                self.plan_failed = true;
+                Vec::new()
+            }
+        }
+    }
+
+    fn touch(&mut self, hand: &plantnav::touch::HandKeypoint, stamp: f64, out: &mut Vec<Outgoing>) {
+        match self.navigator.hand(hand, stamp) {
+            Ok(Some(e @ NavEvent::Refined(_))) => {
+                self.stats.refinements += 1;
+                let mut events = vec![e];
+                events.extend(self.plan(stamp, out));
+                self.publish(stamp, events, out);
+            }
+            Ok(Some(e)) => out.extend(event_message(&e, stamp)),
             Ok(None) => {}
             Err(e) => self.drop_input(&e, out),
         }
     }
 
-    fn publish(&mut self, stamp: f64, reach: &Reachability, out: &mut Vec<Outgoing>) {
+    fn publish(&mut self, stamp: f64, events: Vec<NavEvent>, out: &mut Vec<Outgoing>) {
         let p = &self.config.publish;
-        out.push(Outgoing::Costmap(convert::occupancy_grid(self.pipeline.costmap(), &p.frame_id, stamp)));
+        out.push(Outgoing::Costmap(convert::occupancy_grid(self.navigator.costmap(), &p.frame_id, stamp)));
         self.stats.costmaps += 1;
         if p.voxels_every > 0 && (self.stats.costmaps - 1).is_multiple_of(p.voxels_every) {
-            let threshold = self.config.pipeline.costmap.plant_layer.traversable_threshold;
+            let threshold = self.config.navigator.costmap.plant_layer.traversable_threshold;
             out.push(Outgoing::Voxels(convert::voxel_markers(
-                self.pipeline.voxel_map(),
+                self.navigator.voxel_map(),
                 &p.frame_id,
                 stamp,
                 threshold,
             )));
         }
-        match reach {
-            Reachability::Stuck(cells) if !self.stuck => {
-                self.stuck = true;
-                out.push(event(
-                    json!({ "event": "stuck", "stamp": stamp, "reason": "no_path", "blocking_points": cells }),
-                ));
-            }
-            Reachability::Path(length) if self.stuck => {
-                self.stuck = false;
-                out.push(event(json!({ "event": "unstuck", "stamp": stamp, "path_length": length })));
-            }
-            _ => {}
-        }
+        out.extend(events.iter().filter_map(|e| event_message(e, stamp)));
     }
+}
+
+/// Why a matched frame was not used.
+#[derive(Debug, thiserror::Error)]
+enum FrameError {
+    #[error("sizes disagree: colour {colour:?}, depth {depth:?}, camera info {info:?}")]
+    Size { colour: (u32, u32), depth: (u32, u32), info: (u32, u32) },
+    #[error(transparent)]
+    Navigator(#[from] NavigatorError),
+    #[error("{0}")]
+    Dropped(String),
+}
+
+/// The robot's base from the camera pose: through the mount when the
+/// config has one (odometry source), else the optical frame's ground
+/// position and the direction it looks in.
+fn base_pose(t_map_camera: &Isometry3<f64>, mount: Option<&Isometry3<f64>>) -> BasePose {
+    let (position, forward) = match mount {
+        Some(m) => {
+            let base = t_map_camera * m.inverse();
+            (base.translation.vector, base.rotation * Vector3::x())
+        }
+        None => (t_map_camera.translation.vector, t_map_camera.rotation * Vector3::z()),
+    };
+    BasePose { position: Point2::new(position.x, position.y), yaw: forward.y.atan2(forward.x) }
+}
+
+/// The JSON event for a navigator event; frame drops are counted elsewhere.
+fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
+    let value = match e {
+        NavEvent::Stuck(r) => json!({
+            "event": "stuck", "stamp": r.time,
+            "reason": match r.reason { StuckReason::NoPath => "no_path", StuckReason::NoProgress => "no_progress" },
+            "blocking_points": r.blocking_points,
+        }),
+        NavEvent::Unstuck { time, path_length } => {
+            json!({ "event": "unstuck", "stamp": time, "path_length": path_length })
+        }
+        NavEvent::Refined(r) => json!({
+            "event": "refined", "stamp": stamp, "method": r.report.method.name(),
+            "guard": r.report.guard.to_string(), "row": r.report.row,
+            "interaction_pixels": r.report.interaction_pixels, "replayed_frames": r.report.replayed_frames,
+            "cells_cleared": r.cells_cleared, "path_open": r.path_open,
+        }),
+        NavEvent::TouchIgnored { reason, .. } => json!({
+            "event": "touch_ignored", "stamp": stamp,
+            "reason": match reason {
+                TouchIgnoredReason::NoHead => "no_head",
+                TouchIgnoredReason::NoFrame => "no_frame",
+                TouchIgnoredReason::NoHandDepth => "no_hand_depth",
+                TouchIgnoredReason::AlreadyPlant => "already_plant",
+            },
+        }),
+        NavEvent::FrameDropped { .. } => return None,
+    };
+    Some(event(value))
 }
 
 fn event(value: serde_json::Value) -> Outgoing {

@@ -11,12 +11,10 @@
 //!   name the field;
 //! - [`sync`]: colour, depth and pose matched by stamp;
 //! - [`tf`]: a small TF buffer (the TF pose source);
-//! - [`pipeline`]: scene model → voxel map → costmap → planner, touches →
-//!   refinement, no ROS types;
-//! - [`core`]: one message in, messages to publish out (tests drive it);
+//! - [`core`]: one message in, messages to publish out (tests drive it):
+//!   conversion around plantnav's `Navigator`, which does the work;
 //! - [`node`]: the DDS readers and writers around it;
 //! - [`config`]: the TOML file and `ROS_DOMAIN_ID`;
-//! - [`sim_camera`]: simulator frames as camera messages (tests, interop).
 
 #![warn(missing_docs)]
 
@@ -24,7 +22,5 @@ pub mod config;
 pub mod convert;
 pub mod core;
 pub mod node;
-pub mod pipeline;
-pub mod sim_camera;
 pub mod sync;
 pub mod tf;

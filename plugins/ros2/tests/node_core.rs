@@ -3,12 +3,14 @@
 
 use std::path::{Path, PathBuf};
 
+use plantnav::navigator::{CostmapConfig, NavigatorConfig};
 use plantnav_ros2::config::{NodeConfig, PoseSource, Topics};
 use plantnav_ros2::core::{Incoming, NodeCore, Outgoing};
-use plantnav_ros2::pipeline::{CostmapConfig, PipelineConfig};
-use plantnav_ros2::sim_camera::{CameraMessages, crate_frames, crate_scene, flowering_frames};
+#[path = "support/sim_camera.rs"]
+mod sim_camera;
 use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped};
 use ros2_interfaces_jazzy_serde::nav_msgs::msg::OccupancyGrid;
+use sim_camera::{CameraMessages, crate_frames, crate_scene, flowering_frames};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -16,9 +18,9 @@ fn repo() -> PathBuf {
 
 fn config() -> NodeConfig {
     NodeConfig {
-        pipeline: PipelineConfig {
+        navigator: NavigatorConfig {
             costmap: CostmapConfig { origin: [-1.0, -3.0], size: [6.0, 6.0], ..CostmapConfig::default() },
-            ..PipelineConfig::default()
+            ..NavigatorConfig::default()
         },
         ..NodeConfig::new(repo().join("models/plantnav_scene.onnx"), repo().join("models/plantnav_scene.head.json"))
     }
@@ -212,8 +214,17 @@ fn the_shipped_config_file_loads_and_bad_ones_are_named() {
     assert!(c.model.model.ends_with("models/plantnav_scene.onnx") && c.model.model.is_file(), "{:?}", c.model.model);
     assert!(c.head.is_file());
     assert_eq!(c.topics, Topics::default());
+    assert_eq!(c.navigator, NavigatorConfig::default());
+    // The file lists every navigator parameter, each at its default.
+    let text = std::fs::read_to_string(repo().join("config/plantnav_node.toml")).unwrap();
+    let file: toml::Table = toml::from_str(&text).unwrap();
+    let defaults = toml::Table::try_from(NavigatorConfig::default()).unwrap();
+    assert_eq!(file["navigator"].as_table().unwrap(), &defaults);
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replace("footprint = [0.5, 0.4]", "footprint = [0.5, -0.4]")).unwrap();
+    let e = NodeConfig::load(&bad).unwrap_err().to_string();
+    assert!(e.contains("navigator.robot.footprint"), "{e}");
     std::fs::write(&bad, "head = \"h.json\"\n[model]\nmodel = \"m.onnx\"\n[sync]\ntolerance_s = -1.0\n").unwrap();
     let e = NodeConfig::load(&bad).unwrap_err().to_string();
     assert!(e.contains("bad.toml") && e.contains("tolerance_s"), "{e}");
@@ -264,7 +275,10 @@ fn hand_keypoints_on_five_frames_refine_the_model() {
     assert_eq!(refined.len(), 1);
     assert_eq!(refined[0]["method"], "WI-RAP");
     assert!(refined[0]["interaction_pixels"].as_u64().unwrap() > 0);
-    assert_eq!(core.pipeline().head().imprinted_rows(), usize::from(refined[0]["row"].is_number()));
+    assert_eq!(
+        core.navigator().head().expect("the node has a head").imprinted_rows(),
+        usize::from(refined[0]["row"].is_number())
+    );
     // A hand with no cached frame near its stamp changes nothing.
     let mut late = PointStamped::default();
     late.header.stamp = plantnav_ros2::convert::time_of(500.0);

@@ -5,9 +5,9 @@
 
 use std::path::Path;
 
-use plantnav::metrics::ClassScores;
-use plantnav::sim::evaluation::EvalSetConfig;
-use plantnav_ort::evaluation::{EvalError, EvalOptions, ModelEntry, default_python, evaluate, write_report};
+use plantnav_eval::metrics::ClassScores;
+use plantnav_eval::{EvalError, EvalOptions, ModelEntry, default_python, evaluate, write_report};
+use plantnav_sim::evaluation::EvalSetConfig;
 
 fn options(work: &Path) -> EvalOptions {
     EvalOptions {
@@ -34,7 +34,7 @@ fn the_reduced_evaluation_runs_end_to_end() {
     let opts = options(work.path());
     let mut steps = 0;
     let r = evaluate(&opts, &mut |_| steps += 1).unwrap();
-    assert_eq!(steps, plantnav_ort::evaluation::progress_steps(&opts));
+    assert_eq!(steps, plantnav_eval::progress_steps(&opts));
     assert_eq!(r.models.len(), 2);
     for m in &r.models {
         for (s, what) in [

@@ -6,10 +6,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::SimError;
-use super::appearance::Variety;
-use super::render::{NO_LABEL, RenderedFrame};
-use crate::frame::{FrameError, NUM_CLASSES, SemanticClass, SemanticImage};
+use crate::SimError;
+use crate::appearance::Variety;
+use crate::render::{NO_LABEL, RenderedFrame};
+use plantnav::frame::{FrameError, NUM_CLASSES, SemanticClass, SemanticImage};
 
 /// One confusion rule: pixels of `variety` are predicted as `predict_as`
 /// with probability `probability`.

@@ -1,7 +1,7 @@
 //! Writes a training set from randomised greenhouse scenes: per sample an
 //! RGB PNG, a class-label PNG (0 plant, 1 artificial_object, 2 ground,
 //! 255 nothing), a traversability PNG (0/1, 255 nothing), a variety PNG
-//! (index into plantnav::sim::Variety::ALL, 255 not a plant), a 16-bit
+//! (index into plantnav_sim::Variety::ALL, 255 not a plant), a 16-bit
 //! depth PNG in millimetres (0 = no return), camera info JSON; and a
 //! manifest. Deterministic by seed.
 //!
@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use plantnav::sim::Variety;
-use plantnav::sim::dataset::{DatasetConfig, Sample};
+use plantnav_sim::Variety;
+use plantnav_sim::dataset::{DatasetConfig, Sample};
 use serde_json::json;
 
 #[derive(Parser)]

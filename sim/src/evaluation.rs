@@ -21,14 +21,14 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::SimError;
-use super::appearance::Variety;
-use super::render::{CameraRig, Lighting, Renderer, SensorNoise};
-use super::world::{GroundKind, ObjectSpec, RowSpec, World, WorldSpec, person_shapes};
-use crate::camera::{DepthImage, PinholeIntrinsics, optical_pose};
-use crate::frame::{Frame, SemanticClass, SemanticImage};
-use crate::touch::{HandKeypoint, TouchConfig, interaction_mask, mark_touch};
-use crate::voxel_map::{VoxelMap, VoxelMapConfig};
+use crate::SimError;
+use crate::appearance::Variety;
+use crate::render::{CameraRig, Lighting, Renderer, SensorNoise};
+use crate::world::{GroundKind, ObjectSpec, RowSpec, World, WorldSpec, person_shapes};
+use plantnav::camera::{DepthImage, PinholeIntrinsics, optical_pose};
+use plantnav::frame::{Frame, SemanticClass, SemanticImage};
+use plantnav::touch::{HandKeypoint, TouchConfig, interaction_mask, mark_touch};
+use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
 
 /// How the evaluation set is made.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -2,7 +2,7 @@
 //! WI-RAP, imprinting's cost against MD's, and the margin sweep; writes
 //! `docs/EVALUATION.md` and `docs/evaluation_iou.png`.
 //!
-//! `cargo run --release -p plantnav-ort --example evaluate`
+//! `cargo run --release -p plantnav-eval --example evaluate`
 //!
 //! Needs Python with the packages of `training/requirements.txt` for MD
 //! and the plot (`--python`, default `$PLANTNAV_PYTHON`, else
@@ -14,8 +14,8 @@ use std::path::PathBuf;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use plantnav::sim::evaluation::EvalSetConfig;
-use plantnav_ort::evaluation::{EvalOptions, ModelEntry, default_python, evaluate, progress_steps, write_report};
+use plantnav_eval::{EvalOptions, ModelEntry, default_python, evaluate, progress_steps, write_report};
+use plantnav_sim::evaluation::EvalSetConfig;
 
 #[derive(Parser)]
 #[command(about = "Before / MD / WI-MAP / WI-RAP on the simulator's evaluation set")]

@@ -1,3 +1,4 @@
+#![allow(dead_code)] // shared by the tests and the examples; each uses a part
 //! A stand-in RGB-D camera: simulator frames as the ROS 2 messages a real
 //! camera driver and localisation would publish (`rgb8` colour, `16UC1`
 //! depth in millimetres, camera info, the optical frame's pose), for the
@@ -9,15 +10,15 @@
 
 use nalgebra::Point3;
 use plantnav::camera::{PinholeIntrinsics, is_valid_depth, optical_pose};
-use plantnav::sim::SimError;
-use plantnav::sim::Variety;
-use plantnav::sim::render::{CameraRig, Renderer, SensorNoise};
-use plantnav::sim::world::{GroundKind, ObjectSpec, RowSpec, WorldSpec};
+use plantnav_sim::SimError;
+use plantnav_sim::Variety;
+use plantnav_sim::render::{CameraRig, Renderer, SensorNoise};
+use plantnav_sim::world::{GroundKind, ObjectSpec, RowSpec, WorldSpec};
 use ros2_interfaces_jazzy_serde::geometry_msgs::msg::PoseStamped;
 use ros2_interfaces_jazzy_serde::sensor_msgs::msg::{CameraInfo, Image};
 use ros2_interfaces_jazzy_serde::std_msgs::msg::Header;
 
-use crate::convert::{pose_of, time_of};
+use plantnav_ros2::convert::{pose_of, time_of};
 
 /// One frame's messages.
 #[derive(Debug, Clone)]

@@ -7,11 +7,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::SimError;
-use super::appearance::Variety;
-use super::render::{CameraRig, Lighting, RenderedFrame, Renderer, SensorNoise};
-use super::world::{GroundKind, ObjectSpec, RowSpec, WorldSpec};
-use crate::camera::{PinholeIntrinsics, optical_pose};
+use crate::SimError;
+use crate::appearance::Variety;
+use crate::render::{CameraRig, Lighting, RenderedFrame, Renderer, SensorNoise};
+use crate::world::{GroundKind, ObjectSpec, RowSpec, WorldSpec};
+use plantnav::camera::{PinholeIntrinsics, optical_pose};
 
 /// What to generate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

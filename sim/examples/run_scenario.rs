@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use plantnav::sim::runner::{RunOptions, run_file};
+use plantnav_sim::runner::{RunOptions, run_file};
 
 #[derive(Parser)]
 #[command(about = "Run a plantnav simulator scenario")]

@@ -5,11 +5,11 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use plantnav::metrics::ClassScores;
+use crate::metrics::ClassScores;
 
 use super::{EvalError, EvalResults, ModelResult, io_err, run_python};
 
-/// The paper's Table I (IoU %, plant / artificial / ground / mIoU), DESIGN.md step 9.
+/// The paper's Table I (IoU %, plant / artificial / ground / mIoU).
 const PAPER_TABLE_I: [(&str, [f64; 4]); 4] = [
     ("Before", [80.89, 84.06, 60.04, 75.00]),
     ("MD", [80.88, 85.90, 63.23, 76.67]),
@@ -245,7 +245,7 @@ fn table_iii(out: &mut String, r: &EvalResults) -> Result<(), std::fmt::Error> {
             models.iter().filter(|m| gain(m).abs() < 0.1).map(|m| format!("{:.1}", m.margin)).collect();
         writeln!(
             out,
-            "\nThe paper's figures for this table are not in DESIGN.md; its finding is that m = 0 makes \
+            "\nThe paper's figures for this table are not quoted here; its finding is that m = 0 makes \
              imprinting collapse. Here WI-RAP gains {} mIoU points at m = 0 against {} at the best positive \
              margin (m = {:.1}): ours {} with that finding.{}\n",
             signed(gain(zero)),
@@ -279,10 +279,10 @@ fn document(r: &EvalResults, plot: Option<&str>) -> Result<String, std::fmt::Err
     writeln!(out, "# Evaluation — Before, MD, WI-MAP and WI-RAP on simulated row ends\n")?;
     writeln!(
         out,
-        "Written by `cargo run --release -p plantnav-ort --example evaluate` (do not edit by hand); the numbers \
+        "Written by `cargo run --release -p plantnav-eval --example evaluate` (do not edit by hand); the numbers \
          are in `target/evaluation/results.json`. The paper is Matsuzaki et al., *Online Refinement of a Scene \
          Recognition Model for Mobile Robots by Observing Human's Interaction with Environments* (2022); its \
-         figures are those DESIGN.md step 9 quotes.\n"
+         figures quoted here are its Table I and its cost figures.\n"
     )?;
     writeln!(out, "## The set\n")?;
     writeln!(

@@ -6,17 +6,22 @@ use std::path::{Path, PathBuf};
 use nalgebra::Point3;
 use plantnav::camera::PinholeIntrinsics;
 use plantnav::frame::SemanticClass;
-use plantnav::sim::dataset::DatasetConfig;
-use plantnav::sim::oracle::{Confusion, OracleModel};
-use plantnav::sim::person::{Person, PersonSpec};
-use plantnav::sim::render::NO_LABEL;
-use plantnav::sim::robot::{Robot, RobotSpec};
-use plantnav::sim::runner::{RunOptions, run_file};
-use plantnav::sim::scenario::Scenario;
-use plantnav::sim::{CameraRig, Renderer, SensorNoise, SimError, Variety, WorldSpec};
+use plantnav_sim::dataset::DatasetConfig;
+use plantnav_sim::oracle::{Confusion, OracleModel};
+use plantnav_sim::person::{Person, PersonSpec};
+use plantnav_sim::render::NO_LABEL;
+use plantnav_sim::robot::{Robot, RobotSpec};
+use plantnav_sim::runner::{RunOptions, run_file};
+use plantnav_sim::scenario::Scenario;
+use plantnav_sim::{CameraRig, Renderer, SensorNoise, SimError, Variety, WorldSpec};
+
+/// A path in the repository (tests run in this crate's folder).
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
 
 fn scenario_files() -> Vec<PathBuf> {
-    let mut v: Vec<_> = std::fs::read_dir("sim_scenarios")
+    let mut v: Vec<_> = std::fs::read_dir(repo("sim_scenarios"))
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
@@ -25,8 +30,8 @@ fn scenario_files() -> Vec<PathBuf> {
     v
 }
 
-fn rows_world() -> plantnav::sim::World {
-    WorldSpec::load(Path::new("maps/greenhouse_rows.toml")).unwrap().build().unwrap()
+fn rows_world() -> plantnav_sim::World {
+    WorldSpec::load(&repo("maps/greenhouse_rows.toml")).unwrap().build().unwrap()
 }
 
 fn rig(robot: &Robot) -> CameraRig {
@@ -47,7 +52,7 @@ fn every_scenario_file_loads() {
 
 #[test]
 fn open_aisle_reaches_the_goal() {
-    let (scenario, report) = run_file(Path::new("sim_scenarios/open_aisle.toml"), &RunOptions::default()).unwrap();
+    let (scenario, report) = run_file(&repo("sim_scenarios/open_aisle.toml"), &RunOptions::default()).unwrap();
     assert!(report.goal_reached, "{report}");
     assert!(report.stuck_events.is_empty(), "{report}");
     assert!(report.failures(&scenario).is_empty(), "{report}");
@@ -58,7 +63,7 @@ fn open_aisle_reaches_the_goal() {
 fn a_real_obstacle_is_never_planned_through() {
     let dir = tempfile::tempdir().unwrap();
     let options = RunOptions { output_dir: Some(dir.path().into()), ..Default::default() };
-    let (scenario, report) = run_file(Path::new("sim_scenarios/obstacle_behind_leaves.toml"), &options).unwrap();
+    let (scenario, report) = run_file(&repo("sim_scenarios/obstacle_behind_leaves.toml"), &options).unwrap();
     assert!(report.planned_through.is_empty(), "{report}");
     assert!(report.stay_lethal.iter().all(|(_, lethal)| *lethal), "{report}");
     assert!(report.blocked_before_refinement && !report.goal_reached, "{report}");
@@ -79,7 +84,7 @@ fn rendering_is_deterministic_by_seed() {
     let robot = Robot::new(RobotSpec::default(), [0.2, 0.8, 0.0]);
     let r = Renderer { seed: 9, ..Default::default() };
     let (a, b) = (r.render(&world, &rig(&robot), 3), r.render(&world, &rig(&robot), 3));
-    let bits = |f: &plantnav::sim::RenderedFrame| f.depth.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let bits = |f: &plantnav_sim::RenderedFrame| f.depth.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_eq!(a.rgb, b.rgb);
     assert_eq!(bits(&a), bits(&b));
     assert_eq!(a.labels, b.labels);
@@ -256,8 +261,8 @@ fn dataset_samples_are_deterministic_and_mostly_common() {
 /// Writes a scenario based on open_aisle with `edit` applied, and loads it.
 fn load_edited(edit: impl Fn(String) -> String) -> Result<Scenario, SimError> {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string("sim_scenarios/open_aisle.toml").unwrap();
-    let text = edit(text).replace("../maps/", &format!("{}/maps/", env!("CARGO_MANIFEST_DIR")));
+    let text = std::fs::read_to_string(repo("sim_scenarios/open_aisle.toml")).unwrap();
+    let text = edit(text).replace("../maps/", &format!("{}/../maps/", env!("CARGO_MANIFEST_DIR")));
     let path = dir.path().join("s.toml");
     std::fs::write(&path, text).unwrap();
     Scenario::load(&path)
@@ -292,9 +297,9 @@ fn bad_scenario_files_name_the_field() {
 #[test]
 fn a_camera_looking_at_nothing_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string("sim_scenarios/open_aisle.toml")
+    let text = std::fs::read_to_string(repo("sim_scenarios/open_aisle.toml"))
         .unwrap()
-        .replace("../maps/", &format!("{}/maps/", env!("CARGO_MANIFEST_DIR")))
+        .replace("../maps/", &format!("{}/../maps/", env!("CARGO_MANIFEST_DIR")))
         .replace("[robot]", "[robot]\nbody = { camera_pitch_deg = -80.0 }");
     let path = dir.path().join("s.toml");
     std::fs::write(&path, text).unwrap();

@@ -6,13 +6,14 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::oracle::OracleModel;
-use super::person::PersonSpec;
-use super::render::{Lighting, SensorNoise};
-use super::robot::RobotSpec;
-use super::{SimError, WorldSpec};
-use crate::costmap::{InflationConfig, PlantLayerConfig};
-use crate::refine::RefineConfig;
+use crate::oracle::OracleModel;
+use crate::person::PersonSpec;
+use crate::render::{Lighting, SensorNoise};
+use crate::robot::RobotSpec;
+use crate::{SimError, WorldSpec};
+use plantnav::navigator::{CostmapConfig, NavigatorConfig, NavigatorError, PlanningConfig, RobotShape};
+use plantnav::progress::ProgressConfig;
+use plantnav::refine::RefineConfig;
 
 /// Where the robot starts and where it must go.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -58,7 +59,7 @@ impl Default for CameraSpec {
 pub enum ModelSpec {
     /// Ground truth with configurable confusion.
     Oracle(OracleModel),
-    /// The trained network, run by a [`SceneModel`](crate::scene_model::SceneModel)
+    /// The trained network, run by a [`SceneModel`](plantnav::scene_model::SceneModel)
     /// the caller supplies (plantnav-ort), with online refinement.
     Network(NetworkSpec),
 }
@@ -69,42 +70,6 @@ pub enum ModelSpec {
 pub struct NetworkSpec {
     /// How touches refine the model.
     pub refine: RefineConfig,
-}
-
-/// The costmap the robot plans on.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CostmapSpec {
-    /// Lower-left corner `[x, y]`, metres.
-    pub origin: [f64; 2],
-    /// Extent `[x, y]`, metres.
-    pub size: [f64; 2],
-    /// Cell size, metres (also the voxel size).
-    pub resolution: f64,
-    /// The plant-aware layer.
-    pub plant_layer: PlantLayerConfig,
-    /// Inflation (its inscribed radius is the robot's).
-    pub inflation_radius: f64,
-    /// Inflation decay, 1/m.
-    pub cost_scaling_factor: f64,
-    /// Whether the robot has a surveyed map of the greenhouse's fixed
-    /// structure (row pots and stems, pipes) as a static layer.
-    pub known_structure: bool,
-}
-
-impl Default for CostmapSpec {
-    fn default() -> Self {
-        let i = InflationConfig::default();
-        Self {
-            origin: [-1.0, -4.0],
-            size: [12.0, 8.0],
-            resolution: 0.05,
-            plant_layer: PlantLayerConfig::default(),
-            inflation_radius: i.inflation_radius,
-            cost_scaling_factor: i.cost_scaling_factor,
-            known_structure: true,
-        }
-    }
 }
 
 /// What must happen.
@@ -159,9 +124,19 @@ pub struct ScenarioSpec {
     /// The person, if any.
     #[serde(default)]
     pub person: Option<PersonSpec>,
-    /// The costmap.
+    /// The costmap (the navigator's settings).
     #[serde(default)]
-    pub costmap: CostmapSpec,
+    pub costmap: CostmapConfig,
+    /// The planner (the navigator's settings; its radius comes from `robot.body.footprint`).
+    #[serde(default)]
+    pub planner: PlanningConfig,
+    /// Stuck detection while driving (the navigator's settings).
+    #[serde(default)]
+    pub progress: ProgressConfig,
+    /// Whether the robot has a surveyed map of the greenhouse's fixed
+    /// structure (row pots and stems, pipes) as a static layer.
+    #[serde(default = "default_known_structure")]
+    pub known_structure: bool,
     /// What must happen.
     #[serde(default)]
     pub expect: Expectations,
@@ -169,6 +144,10 @@ pub struct ScenarioSpec {
 
 fn default_dt() -> f64 {
     0.2
+}
+
+fn default_known_structure() -> bool {
+    true
 }
 
 /// A scenario with its world loaded.
@@ -186,7 +165,39 @@ fn invalid(field: &str, message: impl Into<String>) -> SimError {
     SimError::Invalid { field: field.into(), message: message.into() }
 }
 
+/// A navigator setting's error, named as the scenario file spells it.
+fn navigator_field(e: NavigatorError) -> SimError {
+    match e {
+        NavigatorError::Config { field, message } => {
+            let field = match field.as_str() {
+                f if f.starts_with("refine") => format!("model.{f}"),
+                f if f.starts_with("robot.") => f.replacen("robot.", "robot.body.", 1),
+                f => f.to_string(),
+            };
+            SimError::Invalid { field, message }
+        }
+        other => SimError::Invalid { field: "costmap".into(), message: other.to_string() },
+    }
+}
+
 impl Scenario {
+    /// The navigator's settings: the costmap, planner and progress tables,
+    /// `model.refine`, and the robot's shape from `robot.body.footprint`.
+    pub fn navigator_config(&self) -> NavigatorConfig {
+        let s = &self.spec;
+        NavigatorConfig {
+            robot: RobotShape { footprint: s.robot.body.footprint },
+            costmap: s.costmap,
+            planner: s.planner,
+            progress: s.progress,
+            refine: match &s.model {
+                ModelSpec::Network(n) => n.refine,
+                ModelSpec::Oracle(_) => Default::default(),
+            },
+            ..Default::default()
+        }
+    }
+
     /// Reads a scenario and its world; errors name the file and field.
     pub fn load(path: &Path) -> Result<Self, SimError> {
         let text =
@@ -240,14 +251,8 @@ impl Scenario {
                 format!("{} must divide the camera's {}x{}", o.stride, s.camera.width, s.camera.height),
             ));
         }
+        self.navigator_config().validate().map_err(navigator_field)?;
         let c = &s.costmap;
-        if !(c.resolution.is_finite() && c.resolution > 0.0) {
-            return Err(invalid("costmap.resolution", format!("{} must be positive", c.resolution)));
-        }
-        if !(c.size[0] > 0.0 && c.size[1] > 0.0 && c.size.iter().all(|v| v.is_finite())) {
-            return Err(invalid("costmap.size", format!("{:?} must be positive", c.size)));
-        }
-        c.plant_layer.validate().map_err(|m| invalid("costmap.plant_layer", m))?;
         let inside = |p: [f64; 2]| {
             p[0] >= c.origin[0]
                 && p[1] >= c.origin[1]
@@ -269,7 +274,7 @@ impl Scenario {
         if goal_blocked {
             return Err(invalid("robot.goal", format!("{:?} is inside an obstacle", s.robot.goal)));
         }
-        let robot = super::robot::Robot::new(s.robot.body, s.robot.start);
+        let robot = crate::robot::Robot::new(s.robot.body, s.robot.start);
         if robot.in_collision(&world) {
             return Err(invalid("robot.start", format!("{:?}: the robot's body overlaps an obstacle", s.robot.start)));
         }

@@ -3,12 +3,12 @@
 //! [`CosineHead`] → [`training_mask`] → [`imprint`] → a new head row),
 //! against MD, whole-network fine-tuning with distillation
 //! (`training/md_baseline.py`, JAX), on the evaluation set of
-//! [`plantnav::sim::evaluation`]; plus imprinting's cost against MD's and
+//! [`plantnav_sim::evaluation`]; plus imprinting's cost against MD's and
 //! a sweep over the ArcFace margin of the pre-trained model.
 //!
 //! [`evaluate`] computes everything and [`write_report`] writes
 //! `docs/EVALUATION.md` and its plot from the results alone, so the report
-//! holds no hand-edited number. `cargo run --release -p plantnav-ort
+//! holds no hand-edited number. `cargo run --release -p plantnav-eval
 //! --example evaluate` runs both.
 
 use std::path::{Path, PathBuf};
@@ -21,14 +21,20 @@ use plantnav::frame::{NUM_CLASSES, SemanticClass};
 use plantnav::head::dot;
 use plantnav::head::{CosineHead, HeadRow, RowOrigin};
 use plantnav::imprint::{ImprintMethod, ImprintPair, imprint, masked_average};
-use plantnav::metrics::{ClassScores, ConfusionMatrix, upsample_nearest};
 use plantnav::refine::{MaskMode, RefineConfig, training_mask};
 use plantnav::scene_model::{RgbImage, SceneModel, SceneOutput};
-use plantnav::sim::evaluation::{EvalSet, EvalSetConfig, mask_plant_share};
 use plantnav::touch::coverage;
+use plantnav_sim::evaluation::{EvalSet, EvalSetConfig, mask_plant_share};
 use serde::{Deserialize, Serialize};
 
-use crate::{OrtConfig, OrtSceneModel, STRIDE};
+use plantnav_ort::{OrtConfig, OrtSceneModel, STRIDE};
+
+use crate::metrics::{ClassScores, ConfusionMatrix, upsample_nearest};
+
+pub mod metrics;
+mod report;
+
+pub use report::write_report;
 
 /// One pre-trained model of the sweep.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -60,7 +66,7 @@ impl ModelEntry {
 }
 
 fn repo_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
 /// The Python for MD and the plot: `$PLANTNAV_PYTHON`, else the
@@ -101,7 +107,7 @@ pub struct EvalOptions {
 pub enum EvalError {
     /// The set could not be made.
     #[error("evaluation set: {0}")]
-    Set(#[from] plantnav::sim::SimError),
+    Set(#[from] plantnav_sim::SimError),
     /// A model or head could not be loaded or run.
     #[error("model {path}: {message}")]
     Model {
@@ -650,7 +656,7 @@ pub fn evaluate(options: &EvalOptions, progress: &mut dyn FnMut(&str)) -> Result
     let machine = format!(
         "{} CPU cores, ONNX Runtime {} with {} intra-op threads",
         std::thread::available_parallelism().map_or(0, |n| n.get()),
-        crate::ORT_VERSION,
+        plantnav_ort::ORT_VERSION,
         options.threads
     );
     let results = EvalResults {
@@ -674,6 +680,3 @@ pub fn progress_steps(options: &EvalOptions) -> u64 {
     (options.set.test_frames + options.set.support_pairs + options.models.len() + 1) as u64
         + u64::from(options.python.is_some())
 }
-
-mod report;
-pub use report::write_report;

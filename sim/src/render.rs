@@ -18,10 +18,10 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::World;
-use super::appearance::Variety;
-use crate::camera::{DepthImage, PinholeIntrinsics};
-use crate::frame::SemanticClass;
+use crate::World;
+use crate::appearance::Variety;
+use plantnav::camera::{DepthImage, PinholeIntrinsics};
+use plantnav::frame::SemanticClass;
 
 /// Label value for pixels that see nothing (sky, beyond range).
 pub const NO_LABEL: u8 = 255;
@@ -79,8 +79,8 @@ impl SensorNoise {
     }
 
     /// Checks the ranges; the error names the field.
-    pub fn validate(&self) -> Result<(), super::SimError> {
-        let bad = |f: &str, m: String| Err(super::SimError::Invalid { field: format!("noise.{f}"), message: m });
+    pub fn validate(&self) -> Result<(), crate::SimError> {
+        let bad = |f: &str, m: String| Err(crate::SimError::Invalid { field: format!("noise.{f}"), message: m });
         for (f, v) in [
             ("missing_rate", self.missing_rate),
             ("grazing_missing", self.grazing_missing),
@@ -160,7 +160,7 @@ impl RenderedFrame {
     /// Fraction of pixels with a valid depth return.
     pub fn valid_depth_fraction(&self) -> f64 {
         let d = self.depth.data();
-        d.iter().filter(|v| crate::camera::is_valid_depth(**v)).count() as f64 / d.len() as f64
+        d.iter().filter(|v| plantnav::camera::is_valid_depth(**v)).count() as f64 / d.len() as f64
     }
 }
 

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::frame::NUM_CLASSES;
+use plantnav::frame::NUM_CLASSES;
 
 /// Pixel counts `counts[truth][predicted]`; ground-truth labels outside
 /// `0..NUM_CLASSES` (nothing seen) are not counted.

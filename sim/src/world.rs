@@ -17,9 +17,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::SimError;
-use super::appearance::{Appearance, Variety};
-use crate::frame::SemanticClass;
+use crate::SimError;
+use crate::appearance::{Appearance, Variety};
+use plantnav::frame::SemanticClass;
 
 /// What the floor is made of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -690,10 +690,10 @@ impl World {
     /// fixed, non-traversable primitive are occupied (100), all others free (0).
     pub fn fixed_structure_map(
         &self,
-        g: &crate::costmap::CostmapGeometry,
+        g: &plantnav::costmap::CostmapGeometry,
         z_min: f64,
         z_max: f64,
-    ) -> crate::costmap::OccupancyGridData {
+    ) -> plantnav::costmap::OccupancyGridData {
         let mut data = vec![0i8; g.len()];
         let half = Vector3::new(g.resolution / 2.0, g.resolution / 2.0, (z_max - z_min) / 2.0);
         let column = Cuboid::new(half);
@@ -715,7 +715,7 @@ impl World {
                 }
             }
         }
-        crate::costmap::OccupancyGridData { geometry: *g, data }
+        plantnav::costmap::OccupancyGridData { geometry: *g, data }
     }
 
     /// The ground's look.

@@ -8,8 +8,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::world::{person_shapes, rest_hand};
-use super::{CameraRig, Primitive, SimError, World};
+use crate::world::{person_shapes, rest_hand};
+use crate::{CameraRig, Primitive, SimError, World};
 
 /// The person's behaviour in a scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,7 +51,7 @@ fn default_pixel_noise() -> f64 {
     2.0
 }
 
-pub use crate::touch::HandKeypoint;
+pub use plantnav::touch::HandKeypoint;
 
 /// The person's state.
 #[derive(Debug, Clone)]

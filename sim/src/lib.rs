@@ -12,6 +12,7 @@ pub mod evaluation;
 pub mod oracle;
 pub mod person;
 pub mod render;
+pub mod report;
 pub mod robot;
 pub mod runner;
 pub mod scenario;
@@ -50,7 +51,21 @@ pub enum SimError {
         /// What is wrong.
         message: String,
     },
-    /// The pipeline refused a frame or a setting.
-    #[error("pipeline: {0}")]
-    Pipeline(String),
+    /// The navigator refused a setting or failed.
+    #[error(transparent)]
+    Navigator(#[from] plantnav::navigator::NavigatorError),
+    /// A rendered frame could not be labelled.
+    #[error(transparent)]
+    Frame(#[from] plantnav::frame::FrameError),
+    /// The scene model failed.
+    #[error(transparent)]
+    Model(#[from] plantnav::scene_model::SceneModelError),
+    /// The navigator dropped a simulated frame (a bug: the simulator's frames are well formed).
+    #[error("step {step}: the navigator dropped the frame: {reason}")]
+    FrameDropped {
+        /// The step.
+        step: usize,
+        /// The navigator's reason.
+        reason: String,
+    },
 }

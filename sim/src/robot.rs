@@ -5,8 +5,8 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::shape::Cuboid;
 use serde::{Deserialize, Serialize};
 
-use super::{SimError, World};
-use crate::camera::optical_pose;
+use crate::{SimError, World};
+use plantnav::camera::optical_pose;
 
 /// Robot settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -1,0 +1,231 @@
+//! What a scenario run did: the report, its expectations, and how the
+//! refined head labels the ground truth.
+
+use plantnav::frame::SemanticClass;
+use plantnav::head::CosineHead;
+use plantnav::keyframes::Keyframe;
+use plantnav::navigator::{StuckReport, describe_refinement};
+use plantnav::refine::RefineReport;
+use std::path::PathBuf;
+
+use crate::render::RenderedFrame;
+use crate::scenario::Scenario;
+
+/// Median time per stage, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StageTimings {
+    /// Rendering one RGB-D frame.
+    pub render_ms: f64,
+    /// The scene model.
+    pub model_ms: f64,
+    /// Fusing into the voxel map.
+    pub fuse_ms: f64,
+    /// Updating the costmap.
+    pub costmap_ms: f64,
+    /// Planning.
+    pub plan_ms: f64,
+}
+
+/// What happened in a run.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// The scenario's name.
+    pub name: String,
+    /// Simulation steps taken.
+    pub steps: usize,
+    /// Simulated seconds.
+    pub sim_time: f64,
+    /// Whether the robot reached the goal.
+    pub goal_reached: bool,
+    /// Distance to the goal at the end, metres.
+    pub final_distance: f64,
+    /// Whether the very first plan found a path.
+    pub path_at_start: bool,
+    /// Whether the way was blocked (no path) before any refinement.
+    pub blocked_before_refinement: bool,
+    /// Whether a path was available at the end.
+    pub path_at_end: bool,
+    /// Stuck moments.
+    pub stuck_events: Vec<StuckReport>,
+    /// Refinements that added a row to the head.
+    pub refinements: usize,
+    /// Touch frame sets whose interacted pixels were all plant already.
+    pub touches_already_plant: usize,
+    /// Every refinement attempt, in order.
+    pub refine_reports: Vec<RefineReport>,
+    /// After each refinement attempt: the refined head against the ground truth of that frame.
+    pub refine_checks: Vec<TruthCheck>,
+    /// After each refinement attempt: lethal cells the replay made passable at once.
+    pub cells_cleared: Vec<usize>,
+    /// After each refinement attempt: whether the planner found a path at once
+    /// (false while the person who touched still stands in the way).
+    pub path_after_refinement: Vec<bool>,
+    /// Frames in which the person's hand was detected while touching.
+    pub touch_keypoints: usize,
+    /// `stay_lethal` points that a planned path crossed.
+    pub planned_through: Vec<[f64; 2]>,
+    /// `stay_lethal` points and whether their cell was lethal at the end.
+    pub stay_lethal: Vec<([f64; 2], bool)>,
+    /// Median stage timings.
+    pub timings: StageTimings,
+    /// Files written.
+    pub outputs: Vec<PathBuf>,
+}
+
+impl Report {
+    /// Nothing happened yet.
+    pub fn new(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            steps: 0,
+            sim_time: 0.0,
+            goal_reached: false,
+            final_distance: f64::INFINITY,
+            path_at_start: false,
+            blocked_before_refinement: false,
+            path_at_end: false,
+            stuck_events: Vec::new(),
+            refinements: 0,
+            touches_already_plant: 0,
+            refine_reports: Vec::new(),
+            refine_checks: Vec::new(),
+            cells_cleared: Vec::new(),
+            path_after_refinement: Vec::new(),
+            touch_keypoints: 0,
+            planned_through: Vec::new(),
+            stay_lethal: Vec::new(),
+            timings: StageTimings::default(),
+            outputs: Vec::new(),
+        }
+    }
+
+    /// The expectations this run broke, one line each (empty: all held).
+    /// `goal_reached` is not judged where the way was blocked and no
+    /// refinement could run: that needs the online refinement.
+    pub fn failures(&self, scenario: &Scenario) -> Vec<String> {
+        let e = &scenario.spec.expect;
+        let mut f = Vec::new();
+        if let Some(b) = e.blocked_before_refinement
+            && b != self.blocked_before_refinement
+        {
+            f.push(format!("blocked before refinement: expected {b}, got {}", self.blocked_before_refinement));
+        }
+        let needs_refinement = self.blocked_before_refinement && e.goal_reached == Some(true) && self.refinements == 0;
+        if let Some(g) = e.goal_reached
+            && g != self.goal_reached
+            && !needs_refinement
+        {
+            f.push(format!("goal reached: expected {g}, got {}", self.goal_reached));
+        }
+        for p in &self.planned_through {
+            f.push(format!("a planned path crossed {p:?}, which must stay lethal"));
+        }
+        for (p, ok) in &self.stay_lethal {
+            if !ok {
+                f.push(format!("cell at {p:?} is not lethal at the end"));
+            }
+        }
+        f
+    }
+}
+
+impl std::fmt::Display for Report {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "scenario {}: {} steps, {:.1} s simulated", self.name, self.steps, self.sim_time)?;
+        writeln!(
+            f,
+            "  path at start: {}, blocked before refinement: {}, path at end: {}",
+            self.path_at_start, self.blocked_before_refinement, self.path_at_end
+        )?;
+        writeln!(f, "  goal reached: {} (final distance {:.2} m)", self.goal_reached, self.final_distance)?;
+        for s in &self.stuck_events {
+            writeln!(
+                f,
+                "  stuck at {:.1} s ({:?}): {} blocking cells, {} voxels, e.g. {:?}",
+                s.time,
+                s.reason,
+                s.blocking_cells.len(),
+                s.blocking_voxels,
+                s.blocking_points.iter().take(3).map(|p| format!("({:.2}, {:.2})", p[0], p[1])).collect::<Vec<_>>()
+            )?;
+        }
+        writeln!(
+            f,
+            "  refinements: {} rows imprinted in {} attempts; {} touch sets already plant",
+            self.refinements,
+            self.refine_reports.len(),
+            self.touches_already_plant
+        )?;
+        for (((r, path), c), cleared) in self
+            .refine_reports
+            .iter()
+            .zip(&self.path_after_refinement)
+            .zip(&self.refine_checks)
+            .zip(&self.cells_cleared)
+        {
+            writeln!(f, "  {}", describe_refinement(r))?;
+            writeln!(f, "    {cleared} lethal cells cleared at once; path at once: {path}")?;
+            writeln!(f, "    against the ground truth of that frame: {c}")?;
+        }
+        writeln!(f, "  frames with the touching hand detected: {}", self.touch_keypoints)?;
+        for (p, ok) in &self.stay_lethal {
+            writeln!(
+                f,
+                "  must stay lethal ({:.2}, {:.2}): {}",
+                p[0],
+                p[1],
+                if *ok { "lethal" } else { "NOT lethal" }
+            )?;
+        }
+        let t = &self.timings;
+        writeln!(
+            f,
+            "  median ms per step: render {:.1}, model {:.1}, fuse {:.1}, costmap {:.2}, plan {:.2}",
+            t.render_ms, t.model_ms, t.fuse_ms, t.costmap_ms, t.plan_ms
+        )?;
+        for o in &self.outputs {
+            writeln!(f, "  wrote {}", o.display())?;
+        }
+        Ok(())
+    }
+}
+
+/// How a head labels one rendered frame, by ground-truth class: the share of
+/// each class's pixels it calls plant (feature pixels read by nearest).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TruthCheck {
+    /// Plant pixels called plant (recall).
+    pub plant_as_plant: f64,
+    /// Artificial-object pixels called plant: real obstacles made passable.
+    pub obstacle_as_plant: f64,
+    /// Ground pixels called plant.
+    pub ground_as_plant: f64,
+}
+
+impl std::fmt::Display for TruthCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "plant called plant {:.1} %, artificial objects called plant {:.1} %, ground called plant {:.1} %",
+            self.plant_as_plant * 100.0,
+            self.obstacle_as_plant * 100.0,
+            self.ground_as_plant * 100.0
+        )
+    }
+}
+
+/// [`TruthCheck`] of `head` on a keyframe's features against the rendered ground truth.
+pub fn check_against_truth(head: &CosineHead, k: &Keyframe, truth: &RenderedFrame) -> TruthCheck {
+    let fw = k.output.features.width();
+    let stride = (truth.width / fw).max(1);
+    let (mut plant, mut total) = ([0usize; 3], [0usize; 3]);
+    for (i, &label) in truth.labels.iter().enumerate() {
+        let Some(c) = SemanticClass::from_index(label as usize) else { continue };
+        let (col, row) = (i as u32 % truth.width / stride, i as u32 / truth.width / stride);
+        let p = head.predict(k.output.features.pixel((row * fw + col) as usize));
+        total[c as usize] += 1;
+        plant[c as usize] += usize::from(p.is_plant());
+    }
+    let share = |c: usize| plant[c] as f64 / total[c].max(1) as f64;
+    TruthCheck { plant_as_plant: share(0), obstacle_as_plant: share(1), ground_as_plant: share(2) }
+}

@@ -1,0 +1,555 @@
+//! Runs a scenario: physics, rendering and the person around a
+//! [`Navigator`], which does everything a robot would (fusion, costmap,
+//! planning, stuck detection, touches, refinement). Per step: render →
+//! label (oracle or scene model) → navigator → controller → robot.
+//!
+//! Frames are labelled by the oracle ([`run`], [`run_with_sink`]) or by a
+//! real [`SceneModel`] with its [`CosineHead`] ([`run_with_model`]). With a
+//! model, a stuck robot calls the person; the frames in which the touching
+//! hand is detected go to [`Navigator::hand`], which refines the head and
+//! replays the cached keyframes; the planner then runs on the updated
+//! costmap at once.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{Point2, Point3};
+use plantnav::camera::PinholeIntrinsics;
+use plantnav::costmap::{Costmap2D, LETHAL_OBSTACLE};
+use plantnav::frame::{Frame, SemanticClass};
+use plantnav::head::CosineHead;
+use plantnav::keyframes::Keyframe;
+use plantnav::log_sink::{EventLevel, LogSink, NullSink};
+use plantnav::navigator::{BasePose, NavEvent, Navigator, StuckReport, TouchIgnoredReason};
+use plantnav::planner::PlanOutcome;
+use plantnav::scene_model::{RgbImage, SceneModel};
+use plantnav::voxel_map::VoxelMap;
+
+use crate::oracle::OracleModel;
+use crate::person::Person;
+use crate::render::{CameraRig, RenderedFrame, Renderer};
+pub use crate::report::{Report, StageTimings, TruthCheck, check_against_truth};
+use crate::robot::{Robot, follow};
+use crate::scenario::{ModelSpec, Scenario};
+use crate::{SimError, World};
+pub use plantnav::navigator::StuckReason;
+
+/// How to run.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Folder for the PNGs; none written when `None`.
+    pub output_dir: Option<PathBuf>,
+    /// Stop after this many steps (tests).
+    pub max_steps: Option<usize>,
+    /// Print the robot's state every step to stderr.
+    pub trace: bool,
+    /// Save the refined head here (atomically) after every refinement.
+    pub head_out: Option<PathBuf>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// How long a stuck robot waits after the person has walked back out of
+/// its way before the run ends, seconds.
+const HELP_OVER_SECONDS: f64 = 4.0;
+
+/// The carrot the controller steers to, metres along the path.
+const CONTROLLER_LOOKAHEAD: f64 = 0.4;
+
+/// Planned paths closer than this to a `stay_lethal` point cross it, metres.
+const CROSSING_DISTANCE: f64 = 0.1;
+
+/// Where a person looks for plant surfaces in a blocking cell: above the
+/// floor, below the plant tops, metres.
+const TOUCH_BAND: (f64, f64) = (0.05, 1.2);
+
+/// Runs a loaded scenario.
+pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<Report, SimError> {
+    run_with_sink(scenario, options, &mut NullSink)
+}
+
+/// Runs a loaded oracle-labelled scenario, reporting every stage of every step to `sink`.
+pub fn run_with_sink(scenario: &Scenario, options: &RunOptions, sink: &mut dyn LogSink) -> Result<Report, SimError> {
+    match &scenario.spec.model {
+        ModelSpec::Oracle(oracle) => {
+            let (run, world) = Run::new(scenario, options, sink, Labeller::Oracle(oracle), None)?;
+            run.run(&world)
+        }
+        ModelSpec::Network(_) => Err(SimError::Invalid {
+            field: "model".into(),
+            message: "a network scenario needs the scene model: run it with `cargo xtask demo -- SCENARIO` \
+                      (or plantnav_sim::runner::run_with_model)"
+                .into(),
+        }),
+    }
+}
+
+/// Runs a loaded scenario with `model` and `head` labelling the frames,
+/// refining the head online when the person touches plants (with the
+/// scenario's `model.refine` settings, or the defaults for an oracle
+/// scenario).
+pub fn run_with_model(
+    scenario: &Scenario,
+    options: &RunOptions,
+    sink: &mut dyn LogSink,
+    model: &mut dyn SceneModel,
+    head: CosineHead,
+) -> Result<Report, SimError> {
+    head.check_dim(model.feature_dim()).map_err(plantnav::navigator::NavigatorError::from)?;
+    let (run, world) = Run::new(scenario, options, sink, Labeller::Network(model), Some(head))?;
+    run.run(&world)
+}
+
+/// Who labels the frames.
+enum Labeller<'a> {
+    Oracle(&'a OracleModel),
+    Network(&'a mut dyn SceneModel),
+}
+
+/// One run's state: the simulated world around the navigator.
+struct Run<'a> {
+    scenario: &'a Scenario,
+    options: &'a RunOptions,
+    intrinsics: PinholeIntrinsics,
+    renderer: Renderer,
+    robot: Robot,
+    person: Option<Person>,
+    labeller: Labeller<'a>,
+    nav: Navigator<'a>,
+    goal: (f64, f64),
+    report: Report,
+    /// Per stage (render, model, fuse, costmap, plan), milliseconds.
+    times: [Vec<f64>; 5],
+    last_path: Vec<(f64, f64)>,
+    stuck_frame: Option<RenderedFrame>,
+    first_costmap: Option<(Costmap2D, Vec<(f64, f64)>)>,
+    home_since: Option<f64>,
+}
+
+fn ms(clock: Instant) -> f64 {
+    clock.elapsed().as_secs_f64() * 1e3
+}
+
+impl<'a> Run<'a> {
+    fn new(
+        scenario: &'a Scenario,
+        options: &'a RunOptions,
+        sink: &'a mut dyn LogSink,
+        labeller: Labeller<'a>,
+        head: Option<CosineHead>,
+    ) -> Result<(Self, World), SimError> {
+        let s = &scenario.spec;
+        let world = scenario.world.build()?;
+        let intrinsics = PinholeIntrinsics::from_fov(s.camera.hfov_deg.to_radians(), s.camera.width, s.camera.height)
+            .map_err(|e| SimError::Invalid { field: "camera".into(), message: e.to_string() })?;
+        let config = scenario.navigator_config();
+        let mut nav = Navigator::new(config)?.with_sink(sink);
+        if s.known_structure {
+            let band = &s.costmap.plant_layer;
+            let grid = world.fixed_structure_map(&config.geometry()?, band.ground_clearance, band.robot_height);
+            nav = nav.with_known_structure(grid)?;
+        }
+        if let Some(head) = head {
+            nav = nav.with_head(head)?;
+        }
+        if let Some(path) = &options.head_out {
+            nav = nav.with_head_output(path);
+        }
+        let goal = (s.robot.goal[0], s.robot.goal[1]);
+        nav.set_goal(Point2::new(goal.0, goal.1))?;
+        let run = Self {
+            scenario,
+            options,
+            intrinsics,
+            renderer: Renderer { noise: s.noise, lighting: s.lighting, seed: s.seed },
+            robot: Robot::new(s.robot.body, s.robot.start),
+            person: s.person.clone().map(Person::new).transpose()?,
+            labeller,
+            nav,
+            goal,
+            report: Report::new(&s.name),
+            times: Default::default(),
+            last_path: Vec::new(),
+            stuck_frame: None,
+            first_costmap: None,
+            home_since: None,
+        };
+        Ok((run, world))
+    }
+
+    fn run(mut self, world: &World) -> Result<Report, SimError> {
+        let s = &self.scenario.spec;
+        let max_steps = self.options.max_steps.unwrap_or(usize::MAX).min((s.time_limit / s.dt).ceil() as usize);
+        for step in 0..max_steps {
+            let t = step as f64 * s.dt;
+            self.report.sim_time = t;
+            let distance = (self.robot.x - self.goal.0).hypot(self.robot.y - self.goal.1);
+            self.report.final_distance = distance;
+            if distance <= s.robot.goal_tolerance {
+                self.report.goal_reached = true;
+                break;
+            }
+            // Steps are the frames processed.
+            self.report.steps = step + 1;
+            if self.step(world, step, t)? {
+                break;
+            }
+        }
+        self.finish()
+    }
+
+    fn base_pose(&self) -> BasePose {
+        BasePose { position: Point2::new(self.robot.x, self.robot.y), yaw: self.robot.yaw }
+    }
+
+    /// One frame; `true` when the run is over (stuck, and no more help).
+    fn step(&mut self, world: &World, step: usize, t: f64) -> Result<bool, SimError> {
+        let dt = self.scenario.spec.dt;
+        // The world as it is now, with the person where they are.
+        let with_person = self.person.as_ref().map(|p| world.with_extra(&p.shapes())).transpose()?;
+        let world_now = with_person.as_ref().unwrap_or(world);
+        let rig = CameraRig { intrinsics: self.intrinsics, t_map_camera: self.robot.t_map_camera() };
+        self.nav.sink().set_time(step as u64, t);
+        self.nav.set_base_pose(self.base_pose(), t)?;
+        let rendered = self.render(world_now, &rig, step)?;
+        self.perceive(&rendered, &rig, step, t)?;
+        self.touch(world_now, &rig, &rendered, step, t)?;
+        let outcome = self.plan(&rendered, step)?;
+        let (v, omega) = match &outcome {
+            PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
+            PlanOutcome::Blocked(_) => (0.0, 0.0),
+        };
+        self.ask_for_touch(world_now, &rig, &outcome, t);
+        let moved = self.robot.drive(world_now, v, omega, dt);
+        if self.options.trace {
+            eprintln!("{}", self.trace_line(t, (v, omega), moved, &outcome));
+        }
+        if let Some(p) = &mut self.person {
+            p.step(dt);
+        }
+        if let Some(NavEvent::Stuck(e)) = self.nav.check_progress(v)? {
+            self.on_stuck(e, &rendered);
+        }
+        // A stuck robot waits while someone still touches plants, and for
+        // a while after they have walked back out of its way.
+        match &self.person {
+            Some(p) if p.done() && p.at_home() => {
+                self.home_since.get_or_insert(t);
+            }
+            _ => self.home_since = None,
+        }
+        let help_over = self.person.is_none() || self.home_since.is_some_and(|h| t - h >= HELP_OVER_SECONDS);
+        Ok(self.nav.stuck().is_some() && help_over)
+    }
+
+    fn render(&mut self, world: &World, rig: &CameraRig, step: usize) -> Result<RenderedFrame, SimError> {
+        let clock = Instant::now();
+        let rendered = self.renderer.render(world, rig, step as u64);
+        self.times[0].push(ms(clock));
+        let sink = self.nav.sink();
+        sink.camera(&rig.intrinsics, &rig.t_map_camera);
+        sink.rgb(rendered.width, rendered.height, &rendered.rgb);
+        sink.depth(&rendered.depth);
+        if step == 0 && rendered.valid_depth_fraction() < 0.01 {
+            return Err(SimError::Invalid {
+                field: "robot.body.camera_pitch_deg".into(),
+                message: "the camera looks at nothing: under 1% of its pixels have depth".into(),
+            });
+        }
+        Ok(rendered)
+    }
+
+    /// Labels the frame and hands it to the navigator.
+    fn perceive(&mut self, rendered: &RenderedFrame, rig: &CameraRig, step: usize, t: f64) -> Result<(), SimError> {
+        let (depth, intrinsics, t_map_camera) = (rendered.depth.clone(), rig.intrinsics, rig.t_map_camera);
+        let clock = Instant::now();
+        let update = match &mut self.labeller {
+            Labeller::Oracle(oracle) => {
+                let semantics = oracle.predict(rendered, step as u64)?;
+                self.times[1].push(ms(clock));
+                self.nav.observe_semantics(Frame { depth, intrinsics, t_map_camera, semantics, stamp: t })?
+            }
+            Labeller::Network(model) => {
+                let output = model.infer(&RgbImage::new(rendered.width, rendered.height, rendered.rgb.clone())?)?;
+                self.times[1].push(ms(clock));
+                self.nav.observe_output(Keyframe { output, depth, intrinsics, t_map_camera, stamp: t })?
+            }
+        };
+        // The simulator's frames are well formed: a dropped one is a bug.
+        if let Some(NavEvent::FrameDropped { reason, .. }) = update.events.first() {
+            return Err(SimError::FrameDropped { step, reason: reason.clone() });
+        }
+        self.times[2].push(update.fuse_ms);
+        self.times[3].push(update.costmap_ms);
+        Ok(())
+    }
+
+    /// The hand keypoint the robot's detector would see, while touching.
+    fn touch(
+        &mut self,
+        world: &World,
+        rig: &CameraRig,
+        rendered: &RenderedFrame,
+        step: usize,
+        t: f64,
+    ) -> Result<(), SimError> {
+        let Some(p) = &self.person else { return Ok(()) };
+        let Some(hand) = p.detect_hand(world, rig, step as u64) else { return Ok(()) };
+        if p.touching().is_none() {
+            self.nav.sink().hand_keypoint(hand.u, hand.v, f64::from(hand.confidence));
+            return Ok(());
+        }
+        self.report.touch_keypoints += 1;
+        match self.nav.hand(&hand, t)? {
+            Some(NavEvent::Refined(r)) => {
+                if r.report.row.is_some() {
+                    self.report.refinements += 1;
+                }
+                let refiner = self.nav.refiner().expect("a refinement needs a refiner");
+                let latest = refiner.cache().latest().expect("the touch frame is cached");
+                self.report.refine_checks.push(check_against_truth(refiner.head(), latest, rendered));
+                self.report.path_after_refinement.push(r.path_open);
+                self.report.cells_cleared.push(r.cells_cleared);
+                self.report.refine_reports.push(r.report);
+            }
+            Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::AlreadyPlant, .. }) => {
+                self.report.touches_already_plant += 1;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn plan(&mut self, rendered: &RenderedFrame, step: usize) -> Result<PlanOutcome, SimError> {
+        let planned = self.nav.plan()?;
+        self.times[4].push(planned.plan_ms);
+        for (stage, v) in ["render", "model", "fuse", "costmap", "plan"].iter().zip(&self.times) {
+            let last = v.last().copied().unwrap_or_default();
+            self.nav.sink().timing(stage, last);
+        }
+        if step == 0 {
+            self.report.path_at_start = planned.outcome.is_path();
+        }
+        for e in planned.events {
+            if let NavEvent::Stuck(r) = e {
+                self.on_stuck(r, rendered);
+            }
+        }
+        match &planned.outcome {
+            PlanOutcome::Path(path) => {
+                for p in &self.scenario.spec.expect.stay_lethal {
+                    let crosses = path.waypoints.iter().any(|w| (w.0 - p[0]).hypot(w.1 - p[1]) < CROSSING_DISTANCE);
+                    if crosses && !self.report.planned_through.contains(p) {
+                        self.report.planned_through.push(*p);
+                    }
+                }
+                self.last_path = path.waypoints.clone();
+                self.first_costmap.get_or_insert_with(|| (self.nav.costmap().clone(), path.waypoints.clone()));
+            }
+            PlanOutcome::Blocked(_) => {
+                if self.report.refinements == 0 {
+                    self.report.blocked_before_refinement = true;
+                }
+                self.first_costmap.get_or_insert_with(|| (self.nav.costmap().clone(), Vec::new()));
+            }
+        }
+        Ok(planned.outcome)
+    }
+
+    fn on_stuck(&mut self, e: StuckReport, rendered: &RenderedFrame) {
+        self.report.stuck_events.push(e);
+        self.stuck_frame.get_or_insert_with(|| rendered.clone());
+        if let Some(p) = &mut self.person {
+            p.call();
+        }
+    }
+
+    /// The person touches the plant parts the robot names as blocking.
+    fn ask_for_touch(&mut self, world: &World, rig: &CameraRig, outcome: &PlanOutcome, t: f64) {
+        let (PlanOutcome::Blocked(b), Some(p)) = (outcome, &mut self.person) else { return };
+        if !p.wants_named_part() {
+            return;
+        }
+        let Some(part) = named_plant_part(world, rig, &b.blocking_cells, self.nav.costmap(), self.nav.voxel_map())
+        else {
+            return;
+        };
+        p.touch_named_part(part);
+        self.nav.sink().event(
+            EventLevel::Info,
+            &format!("t {t:.1} s: the person goes to touch the plant at ({:.2}, {:.2}, {:.2})", part.x, part.y, part.z),
+        );
+    }
+
+    fn trace_line(&self, t: f64, (v, omega): (f64, f64), moved: f64, outcome: &PlanOutcome) -> String {
+        let r = &self.robot;
+        let plan = match outcome {
+            PlanOutcome::Path(p) => format!("{:.2} m", p.length),
+            PlanOutcome::Blocked(b) => format!("blocked by {} cells", b.blocking_cells.len()),
+        };
+        let person = self.person.as_ref().map_or(String::new(), |p| {
+            let at = p.position();
+            let touching = if p.touching().is_some() { " touching" } else { "" };
+            format!("  person ({:.2}, {:.2}){touching}{}", at.x, at.y, if p.done() { " done" } else { "" })
+        });
+        format!(
+            "t {t:5.1}  robot ({:.2}, {:.2}, {:4.0} deg)  cmd ({v:.2}, {omega:.2})  moved {moved:.3}  plan {plan}{person}",
+            r.x,
+            r.y,
+            r.yaw.to_degrees()
+        )
+    }
+
+    fn finish(mut self) -> Result<Report, SimError> {
+        let t = self.report.sim_time;
+        self.nav.set_base_pose(self.base_pose(), t)?;
+        self.report.path_at_end = self.nav.plan_outcome().is_ok_and(|o| o.is_path());
+        let costmap = self.nav.costmap();
+        self.report.stay_lethal = (self.scenario.spec.expect.stay_lethal.iter())
+            .map(|p| (*p, costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE)))
+            .collect();
+        let [render_ms, model_ms, fuse_ms, costmap_ms, plan_ms] = std::mem::take(&mut self.times).map(median);
+        self.report.timings = StageTimings { render_ms, model_ms, fuse_ms, costmap_ms, plan_ms };
+        if let Some(dir) = &self.options.output_dir {
+            self.write_pictures(dir)?;
+        }
+        Ok(self.report)
+    }
+
+    fn write_pictures(&mut self, dir: &Path) -> Result<(), SimError> {
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        let name = &self.scenario.spec.name;
+        let robot_at = [self.robot.x, self.robot.y];
+        let out = &mut self.report.outputs;
+        if let Some((m, path)) = &self.first_costmap {
+            out.push(write_costmap_png(&dir.join(format!("{name}_costmap_before.png")), m, path, robot_at)?);
+        }
+        let after = dir.join(format!("{name}_costmap_after.png"));
+        out.push(write_costmap_png(&after, self.nav.costmap(), &self.last_path, robot_at)?);
+        if let Some(frame) = &self.stuck_frame {
+            out.push(write_rgb_png(&dir.join(format!("{name}_stuck_rgb.png")), frame)?);
+            out.push(write_labels_png(&dir.join(format!("{name}_stuck_labels.png")), frame)?);
+        }
+        Ok(())
+    }
+}
+
+/// Loads and runs a scenario file.
+pub fn run_file(path: &Path, options: &RunOptions) -> Result<(Scenario, Report), SimError> {
+    run_file_with_sink(path, options, &mut NullSink)
+}
+
+/// Loads and runs a scenario file, reporting to `sink`.
+pub fn run_file_with_sink(
+    path: &Path,
+    options: &RunOptions,
+    sink: &mut dyn LogSink,
+) -> Result<(Scenario, Report), SimError> {
+    let scenario = Scenario::load(path)?;
+    let report = run_with_sink(&scenario, options, sink)?;
+    Ok((scenario, report))
+}
+
+/// A plant surface the camera sees inside one of the blocking cells: what a
+/// person shown the robot's blocking report would touch. The person knows a
+/// plant from a box, so only plant parts (ground truth) are chosen.
+fn named_plant_part(
+    world: &World,
+    rig: &CameraRig,
+    cells: &[(u32, u32)],
+    costmap: &Costmap2D,
+    map: &VoxelMap,
+) -> Option<Point3<f64>> {
+    let g = costmap.geometry();
+    let origin = Point3::from(rig.t_map_camera.translation.vector);
+    let s = map.config().voxel_size;
+    for &(i, j) in cells {
+        let c = g.cell_centre(i, j);
+        let r = g.resolution / 2.0;
+        let column = parry3d_f64::bounding_volume::Aabb::new(
+            Point3::new(c.0 - r, c.1 - r, TOUCH_BAND.0),
+            Point3::new(c.0 + r, c.1 + r, TOUCH_BAND.1),
+        );
+        let Ok(voxels) = map.voxels_in_aabb(&column) else { continue };
+        for (key, v) in voxels {
+            // Only what makes the cell lethal: occupied and not a traversable plant.
+            let passable = v.class() == SemanticClass::Plant && v.traversability() >= 0.5;
+            if v.occupancy() < map.config().sensor.occupied_threshold || passable {
+                continue;
+            }
+            let centre = map.centre_of(key);
+            let d = centre - origin;
+            let Some(hit) = world.cast_ray(&origin, &d.normalize(), d.norm() + s) else { continue };
+            let at = origin + d.normalize() * hit.toi;
+            let plant = hit.primitive.is_some_and(|k| world.primitives()[k].class == SemanticClass::Plant);
+            if plant && (at - centre).norm() < 1.5 * s {
+                return Some(at);
+            }
+        }
+    }
+    None
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> SimError {
+    SimError::Io { path: path.into(), message: e.to_string() }
+}
+
+/// Saves a PNG through a temporary file, then renames it.
+fn save_png(path: &Path, img: &image::RgbImage) -> Result<PathBuf, SimError> {
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| io_err(path, e))?;
+    plantnav::atomic_file::write_atomically(path, &bytes).map_err(|e| io_err(path, e))?;
+    Ok(path.to_owned())
+}
+
+/// The costmap as a picture: white free, green passable, red inflated,
+/// black lethal, grey unknown; the path in blue, the robot in orange.
+pub fn write_costmap_png(
+    path: &Path,
+    costmap: &Costmap2D,
+    waypoints: &[(f64, f64)],
+    robot: [f64; 2],
+) -> Result<PathBuf, SimError> {
+    let g = costmap.geometry();
+    let mut img = image::RgbImage::from_raw(g.width, g.height, costmap.to_rgb()).expect("3 bytes per cell");
+    let mut mark = |x: f64, y: f64, colour: [u8; 3]| {
+        if let Some((i, j)) = g.world_to_cell(x, y) {
+            img.put_pixel(i, g.height - 1 - j, image::Rgb(colour));
+        }
+    };
+    for w in waypoints {
+        mark(w.0, w.1, [30, 60, 255]);
+    }
+    for dx in [-0.05, 0.0, 0.05] {
+        for dy in [-0.05, 0.0, 0.05] {
+            mark(robot[0] + dx, robot[1] + dy, [255, 140, 0]);
+        }
+    }
+    // Cells as squares of a few pixels, so that a small map is legible.
+    let scale = (480 / g.width).clamp(1, 8);
+    let img = image::imageops::resize(&img, g.width * scale, g.height * scale, image::imageops::FilterType::Nearest);
+    save_png(path, &img)
+}
+
+fn write_rgb_png(path: &Path, f: &RenderedFrame) -> Result<PathBuf, SimError> {
+    save_png(path, &image::RgbImage::from_fn(f.width, f.height, |x, y| image::Rgb(f.rgb[(y * f.width + x) as usize])))
+}
+
+/// Ground-truth labels: plant green, artificial red, ground grey, none black.
+pub fn write_labels_png(path: &Path, f: &RenderedFrame) -> Result<PathBuf, SimError> {
+    let img = image::RgbImage::from_fn(f.width, f.height, |x, y| {
+        image::Rgb(match f.labels[(y * f.width + x) as usize] {
+            0 => [40, 200, 40],
+            1 => [220, 40, 40],
+            2 => [140, 140, 140],
+            _ => [0, 0, 0],
+        })
+    });
+    save_png(path, &img)
+}

@@ -1,0 +1,787 @@
+//! The navigation loop as one component: frames in, a costmap, a plan and
+//! typed events out. See `docs/DESIGN.md` ("The navigator").
+//!
+//! A [`Navigator`] owns the voxel map, the layered costmap (known
+//! structure, plant layer, inflation), the planner, stuck detection (no
+//! path, or no progress while driving) and, when it has a head, the
+//! [`Refiner`] with its keyframe cache. A driver (the simulator, the ROS 2
+//! node, a robot's own stack) feeds it what the robot has:
+//!
+//! 1. the base pose and time ([`Navigator::set_base_pose`]) and a goal
+//!    ([`Navigator::set_goal`]);
+//! 2. each camera frame: RGB-D through a [`SceneModel`]
+//!    ([`Navigator::observe_rgbd`]), the model's output already computed
+//!    ([`Navigator::observe_output`]), or class probabilities from
+//!    elsewhere ([`Navigator::observe_semantics`]);
+//! 3. [`Navigator::plan`] after each frame: the plan, and [`NavEvent::Stuck`]
+//!    / [`NavEvent::Unstuck`] when the way closes or opens;
+//! 4. [`Navigator::check_progress`] with the commanded speed;
+//! 5. hand keypoints while a person touches what blocks the way
+//!    ([`Navigator::hand`]): after enough touch frames the head is refined,
+//!    the cached keyframes replayed and the costmap updated at once
+//!    ([`NavEvent::Refined`]), or the touch is ignored with the reason
+//!    ([`NavEvent::TouchIgnored`]).
+//!
+//! Explicit requests: [`Navigator::undo_refinement`], [`Navigator::reset`],
+//! [`Navigator::save_head`], [`Navigator::load_head`].
+
+mod config;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point2, Point3};
+use parry3d_f64::bounding_volume::Aabb;
+
+pub use config::{CostmapConfig, NavigatorConfig, PlanningConfig, RobotShape};
+
+use crate::camera::{DepthImage, PinholeIntrinsics};
+use crate::costmap::{
+    CellBounds, Costmap2D, CostmapGeometry, FREE_SPACE, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap,
+    NO_INFORMATION, OccupancyGridData, PlantLayer, StaticLayer,
+};
+use crate::frame::Frame;
+use crate::head::{CosineHead, HeadError, RowOrigin};
+use crate::imprint::ImprintError;
+use crate::keyframes::Keyframe;
+use crate::log_sink::{EventLevel, LogSink, NullSink};
+use crate::planner::{PlanError, PlanOutcome, Planner};
+use crate::progress::{ProgressChecker, ProgressError};
+use crate::refine::{RefineError, RefineReport, Refiner};
+use crate::scene_model::{RgbImage, SceneModel, SceneModelError};
+use crate::touch::HandKeypoint;
+use crate::voxel_map::{VoxelMap, VoxelMapError};
+
+/// Commanded speeds at or below this, m/s, are "not driving": the progress
+/// checker waits instead of counting (waiting at a blockage is not stuck).
+pub const DRIVING_SPEED: f64 = 0.05;
+
+/// Blocking voxels are counted in this height band above the ground, metres.
+const BLOCKER_BAND: (f64, f64) = (-0.25, 2.0);
+
+/// How far ahead of the robot's front a no-progress report looks, metres.
+const LOOKAHEAD: f64 = 0.2;
+
+/// What went wrong; every variant keeps its source.
+#[derive(Debug, thiserror::Error)]
+pub enum NavigatorError {
+    /// A setting is out of range.
+    #[error("{field}: {message}")]
+    Config {
+        /// The setting, as a path (`costmap.resolution`).
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The known-structure grid does not fit the costmap.
+    #[error("known structure: {0}")]
+    KnownStructure(String),
+    /// A head was needed (refinement, features) but none was given.
+    #[error("this navigator has no head: give one with Navigator::with_head")]
+    NoHead,
+    /// The scene model rejected an image.
+    #[error(transparent)]
+    Model(#[from] SceneModelError),
+    /// The head rejected features or a file.
+    #[error(transparent)]
+    Head(#[from] HeadError),
+    /// The voxel map rejected a frame.
+    #[error(transparent)]
+    Map(#[from] VoxelMapError),
+    /// Refinement failed.
+    #[error(transparent)]
+    Refine(#[from] RefineError),
+    /// The planner failed (the robot or the goal off the map).
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// A pose or time was not finite.
+    #[error(transparent)]
+    Progress(#[from] ProgressError),
+    /// `plan` was called before a goal or a base pose was set.
+    #[error("no {0} yet: call set_{0} first")]
+    NotReady(&'static str),
+    /// A pose, goal or stamp is out of range.
+    #[error("{0}")]
+    Input(String),
+}
+
+/// The robot's base in the map frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BasePose {
+    /// Position, metres.
+    pub position: Point2<f64>,
+    /// Heading, radians (x forward).
+    pub yaw: f64,
+}
+
+/// One RGB-D frame as a robot has it.
+#[derive(Debug, Clone)]
+pub struct SensorFrame {
+    /// Colour.
+    pub rgb: RgbImage,
+    /// Depth registered to the colour image, metres.
+    pub depth: DepthImage,
+    /// Intrinsics of both.
+    pub intrinsics: PinholeIntrinsics,
+    /// The camera's optical frame in the map frame.
+    pub t_map_camera: Isometry3<f64>,
+    /// Capture time, seconds.
+    pub stamp: f64,
+}
+
+/// Why the robot is stuck.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StuckReason {
+    /// The planner finds no path to the goal.
+    NoPath,
+    /// Motion is commanded but the robot makes no progress.
+    NoProgress,
+}
+
+/// What blocks the way.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StuckReport {
+    /// The navigator's time, seconds.
+    pub time: f64,
+    /// The trigger.
+    pub reason: StuckReason,
+    /// Costmap cells that block the way.
+    pub blocking_cells: Vec<(u32, u32)>,
+    /// Their centres `[x, y]`, metres.
+    pub blocking_points: Vec<[f64; 2]>,
+    /// Occupied voxels in the blocking cells' columns.
+    pub blocking_voxels: usize,
+}
+
+/// Why a hand keypoint taught nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TouchIgnoredReason {
+    /// The navigator has no head to refine.
+    NoHead,
+    /// No cached keyframe within `hand_tolerance_s` of the keypoint's stamp.
+    NoFrame,
+    /// The keypoint is not confident, outside the image, or has no valid
+    /// depth around it.
+    NoHandDepth,
+    /// Every touched pixel is plant already: nothing to learn.
+    AlreadyPlant,
+}
+
+/// One refinement attempt and what it did to the costmap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refinement {
+    /// The refiner's report (a `row` of `None`: the guard rejected it).
+    pub report: RefineReport,
+    /// Lethal cells the replay made passable at once.
+    pub cells_cleared: usize,
+    /// Whether a path to the goal exists at once.
+    pub path_open: bool,
+}
+
+/// What the navigator has to say.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NavEvent {
+    /// The way is blocked; ask for help with these cells.
+    Stuck(StuckReport),
+    /// A path exists again.
+    Unstuck {
+        /// The navigator's time, seconds.
+        time: f64,
+        /// The path's length, metres.
+        path_length: f64,
+    },
+    /// A refinement attempt.
+    Refined(Box<Refinement>),
+    /// A hand keypoint that taught nothing.
+    TouchIgnored {
+        /// The keypoint's stamp.
+        stamp: f64,
+        /// Why.
+        reason: TouchIgnoredReason,
+    },
+    /// A frame the navigator could not use; the map is unchanged.
+    FrameDropped {
+        /// The frame's stamp.
+        stamp: f64,
+        /// Why, from the error.
+        reason: String,
+    },
+}
+
+/// What one frame did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameUpdate {
+    /// Costmap cells recomputed.
+    pub changed: CellBounds,
+    /// Fusing into the voxel map, milliseconds.
+    pub fuse_ms: f64,
+    /// Updating the costmap, milliseconds.
+    pub costmap_ms: f64,
+    /// [`NavEvent::FrameDropped`] when the frame was refused.
+    pub events: Vec<NavEvent>,
+}
+
+/// The planner's answer and the events it caused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Planned {
+    /// Path or blockage.
+    pub outcome: PlanOutcome,
+    /// [`NavEvent::Stuck`] or [`NavEvent::Unstuck`] when the state changed.
+    pub events: Vec<NavEvent>,
+    /// Planning, milliseconds.
+    pub plan_ms: f64,
+}
+
+/// The whole loop for one robot.
+pub struct Navigator<'s> {
+    config: NavigatorConfig,
+    map: VoxelMap,
+    costmap: LayeredCostmap,
+    structure: Option<OccupancyGridData>,
+    fixed: Option<Costmap2D>,
+    planner: Planner,
+    progress: ProgressChecker,
+    refiner: Option<Refiner>,
+    head_out: Option<PathBuf>,
+    sink: Box<dyn LogSink + 's>,
+    goal: Option<Point2<f64>>,
+    base: Option<(BasePose, f64)>,
+    stuck: Option<StuckReason>,
+    path: Option<crate::planner::Path>,
+    last_stamp: Option<f64>,
+}
+
+impl std::fmt::Debug for Navigator<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Navigator")
+            .field("config", &self.config)
+            .field("voxels", &self.map.len())
+            .field("refiner", &self.refiner)
+            .field("goal", &self.goal)
+            .field("stuck", &self.stuck)
+            .finish_non_exhaustive()
+    }
+}
+
+fn build_costmap(
+    config: &NavigatorConfig,
+    structure: Option<&OccupancyGridData>,
+) -> Result<(LayeredCostmap, Option<Costmap2D>), NavigatorError> {
+    let geometry = config.geometry()?;
+    let invalid =
+        |field: &str, m: &dyn std::fmt::Display| NavigatorError::Config { field: field.into(), message: m.to_string() };
+    let mut costmap = LayeredCostmap::new(geometry);
+    if let Some(grid) = structure {
+        check_structure(grid, &geometry)?;
+        costmap.add_layer(StaticLayer::new(grid.clone()));
+    }
+    let inflation = config.inflation();
+    costmap.add_layer(PlantLayer::try_new(config.costmap.plant_layer).map_err(|e| invalid("costmap.plant_layer", &e))?);
+    costmap.add_layer(InflationLayer::try_new(inflation).map_err(|e| invalid("costmap.inflation_radius", &e))?);
+    // The known structure alone, inflated: what the blocker search may not blame.
+    let fixed = structure.map(|grid| {
+        let mut f = LayeredCostmap::new(geometry);
+        f.add_layer(StaticLayer::new(grid.clone())).add_layer(InflationLayer::new(inflation));
+        f.update_without_map();
+        f.master().clone()
+    });
+    Ok((costmap, fixed))
+}
+
+fn check_structure(grid: &OccupancyGridData, g: &CostmapGeometry) -> Result<(), NavigatorError> {
+    if grid.geometry != *g {
+        return Err(NavigatorError::KnownStructure(format!(
+            "its geometry {:?} differs from the costmap's {g:?}",
+            grid.geometry
+        )));
+    }
+    if grid.data.len() != g.len() {
+        return Err(NavigatorError::KnownStructure(format!("{} cells for a {} cell grid", grid.data.len(), g.len())));
+    }
+    Ok(())
+}
+
+impl<'s> Navigator<'s> {
+    /// A navigator without a head (frames come with class probabilities,
+    /// [`observe_semantics`](Self::observe_semantics)) or known structure.
+    pub fn new(config: NavigatorConfig) -> Result<Self, NavigatorError> {
+        config.validate()?;
+        let (costmap, fixed) = build_costmap(&config, None)?;
+        Ok(Self {
+            map: VoxelMap::new(config.voxel_map())?,
+            costmap,
+            structure: None,
+            fixed,
+            planner: Planner::try_new(config.planner_config())?,
+            progress: ProgressChecker::new(config.progress)?,
+            refiner: None,
+            head_out: None,
+            sink: Box::new(NullSink),
+            goal: None,
+            base: None,
+            stuck: None,
+            path: None,
+            last_stamp: None,
+            config,
+        })
+    }
+
+    /// With a cosine head: frames may come as features, and touches refine it.
+    pub fn with_head(mut self, head: CosineHead) -> Result<Self, NavigatorError> {
+        self.refiner = Some(Refiner::new(head, self.config.refine)?);
+        Ok(self)
+    }
+
+    /// With the greenhouse's surveyed structure (row pots, stems, pipes) as
+    /// a static layer; same geometry as the costmap. A stuck report then
+    /// names only what perception added, never a row of pots.
+    pub fn with_known_structure(mut self, grid: OccupancyGridData) -> Result<Self, NavigatorError> {
+        let (costmap, fixed) = build_costmap(&self.config, Some(&grid))?;
+        (self.costmap, self.fixed, self.structure) = (costmap, fixed, Some(grid));
+        Ok(self)
+    }
+
+    /// Reports every stage to `sink` (e.g. plantnav-rerun's).
+    pub fn with_sink(mut self, sink: impl LogSink + 's) -> Self {
+        self.sink = Box::new(sink);
+        self
+    }
+
+    /// Saves the head here (atomically) after every refinement or undo.
+    pub fn with_head_output(mut self, path: impl Into<PathBuf>) -> Self {
+        self.head_out = Some(path.into());
+        self
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &NavigatorConfig {
+        &self.config
+    }
+
+    /// The voxel map.
+    pub fn voxel_map(&self) -> &VoxelMap {
+        &self.map
+    }
+
+    /// The combined costmap.
+    pub fn costmap(&self) -> &Costmap2D {
+        self.costmap.master()
+    }
+
+    /// The known structure, inflated, when one was given.
+    pub fn fixed_structure(&self) -> Option<&Costmap2D> {
+        self.fixed.as_ref()
+    }
+
+    /// The current head (with imprinted rows), when there is one.
+    pub fn head(&self) -> Option<&CosineHead> {
+        self.refiner.as_ref().map(Refiner::head)
+    }
+
+    /// The refiner (head, keyframe cache), when there is a head.
+    pub fn refiner(&self) -> Option<&Refiner> {
+        self.refiner.as_ref()
+    }
+
+    /// The last planned path.
+    pub fn path(&self) -> Option<&crate::planner::Path> {
+        self.path.as_ref()
+    }
+
+    /// Why the robot is stuck now, if it is.
+    pub fn stuck(&self) -> Option<StuckReason> {
+        self.stuck
+    }
+
+    /// The goal.
+    pub fn goal(&self) -> Option<Point2<f64>> {
+        self.goal
+    }
+
+    /// The sink, for a driver's own stages (camera, images, timings).
+    pub fn sink(&mut self) -> &mut dyn LogSink {
+        self.sink.as_mut()
+    }
+
+    /// A new goal (map frame, metres): inside the costmap. Clears the stuck
+    /// state and the progress baseline.
+    pub fn set_goal(&mut self, goal: Point2<f64>) -> Result<(), NavigatorError> {
+        if self.costmap().geometry().world_to_cell(goal.x, goal.y).is_none() {
+            return Err(NavigatorError::Input(format!("goal ({}, {}) is not inside the costmap", goal.x, goal.y)));
+        }
+        self.goal = Some(goal);
+        self.stuck = None;
+        self.progress.reset();
+        Ok(())
+    }
+
+    /// Where the robot's base is at `time` (seconds, the frames' clock).
+    pub fn set_base_pose(&mut self, pose: BasePose, time: f64) -> Result<(), NavigatorError> {
+        if !(pose.position.x.is_finite() && pose.position.y.is_finite() && pose.yaw.is_finite() && time.is_finite()) {
+            return Err(NavigatorError::Input(format!("base pose {pose:?} at {time} s is not finite")));
+        }
+        self.base = Some((pose, time));
+        self.sink.robot(&base_isometry(&pose), self.config.robot.footprint);
+        Ok(())
+    }
+
+    /// One RGB-D frame through `model` and the head.
+    pub fn observe_rgbd(
+        &mut self,
+        model: &mut dyn SceneModel,
+        frame: SensorFrame,
+    ) -> Result<FrameUpdate, NavigatorError> {
+        let head = self.head().ok_or(NavigatorError::NoHead)?;
+        head.check_dim(model.feature_dim())?;
+        let output = match model.infer(&frame.rgb) {
+            Ok(o) => o,
+            Err(e) => return Ok(dropped(frame.stamp, &e)),
+        };
+        let SensorFrame { depth, intrinsics, t_map_camera, stamp, .. } = frame;
+        self.observe_output(Keyframe { output, depth, intrinsics, t_map_camera, stamp })
+    }
+
+    /// One frame whose scene-model output is already computed: labelled by
+    /// the head, cached for replay, fused.
+    pub fn observe_output(&mut self, keyframe: Keyframe) -> Result<FrameUpdate, NavigatorError> {
+        let stamp = keyframe.stamp;
+        if let Some(reason) = self.stale(stamp) {
+            return Ok(dropped(stamp, &reason));
+        }
+        let refiner = self.refiner.as_mut().ok_or(NavigatorError::NoHead)?;
+        let frame = match crate::refine::frame_for(refiner.head(), &keyframe).map(|f| (f.validate(), f)) {
+            Ok((Ok(_), f)) => f,
+            Ok((Err(e), _)) => return Ok(dropped(stamp, &e)),
+            Err(e) => return Ok(dropped(stamp, &e)),
+        };
+        if refiner.head().imprinted_rows() > 0 {
+            let rows = refiner.head().rows();
+            let won: Vec<bool> = refiner
+                .head()
+                .winning_rows(&keyframe.output)?
+                .iter()
+                .map(|&r| rows[r as usize].origin == RowOrigin::Imprinted)
+                .collect();
+            self.sink.imprinted_pixels(frame.semantics.width(), frame.semantics.height(), &won);
+        }
+        refiner.observe(keyframe)?;
+        self.integrate(frame)
+    }
+
+    /// One frame with class probabilities from elsewhere (another model, an
+    /// oracle); nothing is cached for refinement.
+    pub fn observe_semantics(&mut self, frame: Frame) -> Result<FrameUpdate, NavigatorError> {
+        if let Some(reason) = self.stale(frame.stamp) {
+            return Ok(dropped(frame.stamp, &reason));
+        }
+        if let Err(e) = frame.validate() {
+            return Ok(dropped(frame.stamp, &e));
+        }
+        self.integrate(frame)
+    }
+
+    fn stale(&self, stamp: f64) -> Option<String> {
+        match self.last_stamp {
+            _ if !stamp.is_finite() => Some(format!("stamp {stamp} is not finite")),
+            Some(last) if stamp < last => Some(format!("stamp {stamp} is older than the last frame's {last}")),
+            _ => None,
+        }
+    }
+
+    fn integrate(&mut self, frame: Frame) -> Result<FrameUpdate, NavigatorError> {
+        self.sink.semantics(&frame.semantics);
+        let clock = Instant::now();
+        if let Err(e) = self.map.integrate(&frame) {
+            return Ok(dropped(frame.stamp, &e));
+        }
+        self.last_stamp = Some(frame.stamp);
+        let fuse_ms = ms(clock);
+        let clock = Instant::now();
+        let changed = self.update_costmap();
+        Ok(FrameUpdate { changed, fuse_ms, costmap_ms: ms(clock), events: Vec::new() })
+    }
+
+    /// Drains the map's changed columns into the costmap and the sink.
+    fn update_costmap(&mut self) -> CellBounds {
+        let columns = self.map.take_dirty_columns();
+        let changed = self.costmap.update_columns(&self.map, &columns);
+        self.sink.voxels(&self.map, &columns);
+        self.sink.costmap(self.costmap.master());
+        changed
+    }
+
+    fn base(&self) -> Result<(BasePose, f64), NavigatorError> {
+        self.base.ok_or(NavigatorError::NotReady("base_pose"))
+    }
+
+    /// Plans from the base pose to the goal without touching the stuck
+    /// state or the sink (a query; [`plan`](Self::plan) is the loop's step).
+    pub fn plan_outcome(&self) -> Result<PlanOutcome, NavigatorError> {
+        let goal = self.goal.ok_or(NavigatorError::NotReady("goal"))?;
+        let (base, _) = self.base()?;
+        let from = (base.position.x, base.position.y);
+        Ok(self.planner.plan_with_fixed(self.costmap.master(), self.fixed.as_ref(), from, (goal.x, goal.y))?)
+    }
+
+    /// Plans from the base pose to the goal. The first blockage raises
+    /// [`NavEvent::Stuck`] (no path); the first path after it
+    /// [`NavEvent::Unstuck`].
+    pub fn plan(&mut self) -> Result<Planned, NavigatorError> {
+        let clock = Instant::now();
+        let outcome = self.plan_outcome()?;
+        let plan_ms = ms(clock);
+        let (_, time) = self.base()?;
+        let mut events = Vec::new();
+        match &outcome {
+            PlanOutcome::Path(p) => {
+                self.sink.path(&p.waypoints);
+                if self.stuck == Some(StuckReason::NoPath) {
+                    self.stuck = None;
+                    events.push(NavEvent::Unstuck { time, path_length: p.length });
+                }
+                self.path = Some(p.clone());
+            }
+            PlanOutcome::Blocked(b) => {
+                self.path = None;
+                if self.stuck.is_none() {
+                    events.push(self.raise_stuck(StuckReason::NoPath, &b.blocking_cells, time));
+                }
+            }
+        }
+        Ok(Planned { outcome, events, plan_ms })
+    }
+
+    /// Called with the speed the controller commands: while driving faster
+    /// than [`DRIVING_SPEED`] without leaving the progress radius for the
+    /// allowed time, raises [`NavEvent::Stuck`] (no progress) naming the
+    /// costly cells under and just ahead of the robot's front.
+    pub fn check_progress(&mut self, commanded_speed: f64) -> Result<Option<NavEvent>, NavigatorError> {
+        let (base, time) = self.base()?;
+        if commanded_speed.abs() <= DRIVING_SPEED || self.stuck.is_some() {
+            self.progress.reset();
+            return Ok(None);
+        }
+        if self.progress.check(base.position, time)? {
+            return Ok(None);
+        }
+        self.progress.reset();
+        let cells = self.cells_in_front(&base);
+        Ok(Some(self.raise_stuck(StuckReason::NoProgress, &cells, time)))
+    }
+
+    fn raise_stuck(&mut self, reason: StuckReason, cells: &[(u32, u32)], time: f64) -> NavEvent {
+        self.stuck = Some(reason);
+        let report = self.stuck_report(reason, cells, time);
+        self.sink.event(EventLevel::Warning, &describe_stuck(&report));
+        NavEvent::Stuck(report)
+    }
+
+    fn stuck_report(&self, reason: StuckReason, cells: &[(u32, u32)], time: f64) -> StuckReport {
+        let g = self.costmap().geometry();
+        let points: Vec<[f64; 2]> = cells.iter().map(|&(i, j)| g.cell_centre(i, j).into()).collect();
+        let occupied = self.map.config().sensor.occupied_threshold;
+        let r = g.resolution / 2.0;
+        let blocking_voxels = points
+            .iter()
+            .map(|p| {
+                let column = Aabb::new(
+                    Point3::new(p[0] - r, p[1] - r, BLOCKER_BAND.0),
+                    Point3::new(p[0] + r, p[1] + r, BLOCKER_BAND.1),
+                );
+                self.map
+                    .voxels_in_aabb(&column)
+                    .map_or(0, |v| v.iter().filter(|(_, v)| v.occupancy() > occupied).count())
+            })
+            .sum();
+        StuckReport { time, reason, blocking_cells: cells.to_vec(), blocking_points: points, blocking_voxels }
+    }
+
+    /// Costly cells under the robot's front half and [`LOOKAHEAD`] ahead of it.
+    fn cells_in_front(&self, base: &BasePose) -> Vec<(u32, u32)> {
+        let costmap = self.costmap();
+        let g = costmap.geometry();
+        let [l, w] = self.config.robot.footprint.map(|v| v / 2.0);
+        let (sin, cos) = base.yaw.sin_cos();
+        let mut out = Vec::new();
+        for a in 0..=((l + LOOKAHEAD) / g.resolution).ceil() as i32 {
+            let side = (w / g.resolution).ceil() as i32;
+            for b in -side..=side {
+                let (fx, fy) = (f64::from(a) * g.resolution, f64::from(b) * g.resolution);
+                let x = base.position.x + fx * cos - fy * sin;
+                let y = base.position.y + fx * sin + fy * cos;
+                if let Some(c) = g.world_to_cell(x, y)
+                    && !matches!(costmap.cost(c.0, c.1), FREE_SPACE | NO_INFORMATION)
+                    && !out.contains(&c)
+                {
+                    out.push(c);
+                }
+            }
+        }
+        out
+    }
+
+    /// A hand keypoint seen at `stamp`: marks the touch on the cached frame
+    /// of that stamp; once enough touch frames are in, refines, replays and
+    /// updates the costmap. A refinement that adds a row clears the stuck
+    /// state (the way may be open now) and saves the head when an output
+    /// was given.
+    pub fn hand(&mut self, hand: &HandKeypoint, stamp: f64) -> Result<Option<NavEvent>, NavigatorError> {
+        self.sink.hand_keypoint(hand.u, hand.v, f64::from(hand.confidence));
+        let ignored = |reason| Ok(Some(NavEvent::TouchIgnored { stamp, reason }));
+        let tol = self.config.hand_tolerance_s;
+        let Some(refiner) = self.refiner.as_mut() else { return ignored(TouchIgnoredReason::NoHead) };
+        let Some(k) = refiner
+            .cache()
+            .frames()
+            .filter(|k| (k.stamp - stamp).abs() <= tol)
+            .min_by(|a, b| (a.stamp - stamp).abs().total_cmp(&(b.stamp - stamp).abs()))
+            .cloned()
+        else {
+            return ignored(TouchIgnoredReason::NoFrame);
+        };
+        let touched = refiner.touch(&mut self.map, hand, &k)?;
+        if touched.hand.is_none() {
+            return ignored(TouchIgnoredReason::NoHandDepth);
+        }
+        if !refiner.ready() {
+            return Ok(None);
+        }
+        let report = match refiner.refine(&mut self.map) {
+            Ok(r) => r,
+            Err(RefineError::Imprint(ImprintError::EmptyMask(_))) => {
+                self.sink.event(EventLevel::Info, &format!("t {stamp:.1} s: the touched pixels are already plant"));
+                return ignored(TouchIgnoredReason::AlreadyPlant);
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let (w, h, m) = &report.interaction_mask;
+        self.sink.mask("interaction", *w, *h, m);
+        let (w, h, m) = &report.training_mask;
+        self.sink.mask("training", *w, *h, m);
+        let refinement = self.after_refinement(report)?;
+        self.sink.event(
+            EventLevel::Info,
+            &format!(
+                "t {stamp:.1} s: {}; {} lethal cells cleared at once; path at once: {}",
+                describe_refinement(&refinement.report),
+                refinement.cells_cleared,
+                refinement.path_open
+            ),
+        );
+        Ok(Some(NavEvent::Refined(Box::new(refinement))))
+    }
+
+    /// Updates the costmap after the head changed and reports what cleared.
+    fn after_refinement(&mut self, report: RefineReport) -> Result<Refinement, NavigatorError> {
+        let before = self.costmap.master().clone();
+        self.update_costmap();
+        let after = self.costmap.master();
+        let cells_cleared = before
+            .costs()
+            .iter()
+            .zip(after.costs())
+            .filter(|(b, a)| **b == LETHAL_OBSTACLE && **a != LETHAL_OBSTACLE)
+            .count();
+        let path_open = self.plan_outcome().is_ok_and(|o| o.is_path());
+        if report.row.is_some() {
+            self.stuck = None;
+            self.progress.reset();
+            if let Some(path) = self.head_out.clone() {
+                self.save_head(&path)?;
+            }
+        }
+        Ok(Refinement { report, cells_cleared, path_open })
+    }
+
+    /// Drops the last imprinted row and replays the cache; `false` when
+    /// there was none.
+    pub fn undo_refinement(&mut self) -> Result<bool, NavigatorError> {
+        let refiner = self.refiner.as_mut().ok_or(NavigatorError::NoHead)?;
+        if !refiner.undo(&mut self.map)? {
+            return Ok(false);
+        }
+        self.update_costmap();
+        if let Some(path) = self.head_out.clone() {
+            self.save_head(&path)?;
+        }
+        Ok(true)
+    }
+
+    /// Forgets the map, the costmap, the plan, the goal and the stuck
+    /// state; keeps the head, the known structure and the settings.
+    pub fn reset(&mut self) -> Result<(), NavigatorError> {
+        self.map = VoxelMap::new(self.config.voxel_map())?;
+        (self.costmap, self.fixed) = build_costmap(&self.config, self.structure.as_ref())?;
+        if let Some(r) = &self.refiner {
+            self.refiner = Some(Refiner::new(r.head().clone(), self.config.refine)?);
+        }
+        (self.goal, self.stuck, self.path, self.last_stamp) = (None, None, None, None);
+        self.progress.reset();
+        Ok(())
+    }
+
+    /// Saves the current head atomically (creating the folder).
+    pub fn save_head(&self, path: &Path) -> Result<(), NavigatorError> {
+        let refiner = self.refiner.as_ref().ok_or(NavigatorError::NoHead)?;
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| HeadError::Io { path: dir.display().to_string(), source })?;
+        }
+        Ok(refiner.save_head(path)?)
+    }
+
+    /// Replaces the head by one saved before (same D) and replays the
+    /// cached keyframes through it.
+    pub fn load_head(&mut self, path: &Path) -> Result<(), NavigatorError> {
+        let head = CosineHead::load(path)?;
+        let refiner = self.refiner.as_mut().ok_or(NavigatorError::NoHead)?;
+        refiner.replace_head(head, &mut self.map)?;
+        self.update_costmap();
+        Ok(())
+    }
+}
+
+fn dropped(stamp: f64, reason: &dyn std::fmt::Display) -> FrameUpdate {
+    FrameUpdate {
+        changed: CellBounds::EMPTY,
+        fuse_ms: 0.0,
+        costmap_ms: 0.0,
+        events: vec![NavEvent::FrameDropped { stamp, reason: reason.to_string() }],
+    }
+}
+
+fn ms(clock: Instant) -> f64 {
+    clock.elapsed().as_secs_f64() * 1e3
+}
+
+fn base_isometry(pose: &BasePose) -> Isometry3<f64> {
+    Isometry3::new(nalgebra::Vector3::new(pose.position.x, pose.position.y, 0.0), nalgebra::Vector3::z() * pose.yaw)
+}
+
+/// One line about a refinement.
+pub fn describe_refinement(r: &RefineReport) -> String {
+    format!(
+        "{} from {} touch frames ({} interacted pixels, training weight {:.0}): {}; imprint {:.1} ms, guard {:.1} ms, replay of {} keyframes ({} voxels) {:.1} ms",
+        r.method.name(),
+        r.frames,
+        r.interaction_pixels,
+        r.training_weight,
+        r.guard,
+        r.imprint_ms,
+        r.guard_ms,
+        r.replayed_frames,
+        r.replayed_voxels,
+        r.replay_ms
+    )
+}
+
+/// One line about a stuck moment.
+pub fn describe_stuck(e: &StuckReport) -> String {
+    let first = e.blocking_points.first().map_or(String::new(), |p| format!(", first at ({:.2}, {:.2})", p[0], p[1]));
+    format!(
+        "stuck ({:?}) at {:.1} s: {} blocking cells, {} voxels{first}",
+        e.reason,
+        e.time,
+        e.blocking_cells.len(),
+        e.blocking_voxels
+    )
+}
