@@ -7,6 +7,9 @@ use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::camera::{DepthImage, PinholeIntrinsics};
 use crate::frame::{Frame, FrameError, SemanticClass, SemanticImage, one_hot};
+use crate::head::{CosineHead, HeadRow, RowOrigin};
+use crate::keyframes::Keyframe;
+use crate::scene_model::{FeatureMap, SceneOutput};
 
 /// An axis-aligned box with a label.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,6 +146,66 @@ impl SyntheticScene {
             intrinsics: *k,
             t_map_camera: *t_map_camera,
             semantics: sem,
+            stamp,
+        })
+    }
+}
+
+/// Feature dimension of the toy scene model ([`toy_head`], [`toy_features`]).
+pub const TOY_DIM: usize = 4;
+
+/// A cosine head for the toy features: plant along e0, artificial objects
+/// along e1, ground along e2 (s = 16).
+pub fn toy_head() -> CosineHead {
+    let row = |class, i: usize| {
+        let mut weight = vec![0.0; TOY_DIM];
+        weight[i] = 1.0;
+        HeadRow { class, origin: RowOrigin::Base, weight, min_cos: None, traversability: None, note: String::new() }
+    };
+    let rows =
+        vec![row(SemanticClass::Plant, 0), row(SemanticClass::ArtificialObject, 1), row(SemanticClass::Ground, 2)];
+    CosineHead::new(TOY_DIM, 16.0, rows).expect("unit rows of one dimension")
+}
+
+/// The toy scene model's feature for a ground-truth class, as if every
+/// plant were of a variety it never saw: plants come out closest to
+/// "artificial object" (cos 0.6) but mostly along e3, a direction no base
+/// row has; boxes along e1, ground along e2.
+pub fn toy_features(class: SemanticClass) -> [f32; TOY_DIM] {
+    match class {
+        SemanticClass::Plant => [0.0, 0.6, 0.0, 0.8],
+        SemanticClass::ArtificialObject => [0.0, 1.0, 0.0, 0.0],
+        SemanticClass::Ground => [0.0, 0.0, 1.0, 0.0],
+    }
+}
+
+impl SyntheticScene {
+    /// A keyframe as a scene model would give it, without a network: each
+    /// feature pixel is `feature` of the ground-truth class under it, the
+    /// traversability that of the box (0.5 on the ground).
+    pub fn render_keyframe(
+        &self,
+        k: &PinholeIntrinsics,
+        t_map_camera: &Isometry3<f64>,
+        stride: u32,
+        stamp: f64,
+        feature: impl Fn(SemanticClass) -> [f32; TOY_DIM],
+    ) -> Result<Keyframe, Box<dyn std::error::Error + Send + Sync>> {
+        let frame = self.render(k, t_map_camera, stride, 1.0, stamp)?;
+        let sem = &frame.semantics;
+        let (mut data, mut traversability) = (Vec::new(), Vec::new());
+        for row in 0..sem.height() {
+            for col in 0..sem.width() {
+                data.extend(feature(SemanticClass::most_probable(sem.class_probs(col, row))));
+                traversability.push(sem.traversability(col, row));
+            }
+        }
+        let features = FeatureMap::new(sem.width(), sem.height(), TOY_DIM, data)?;
+        Ok(Keyframe {
+            output: SceneOutput::new(features, traversability)?,
+            depth: frame.depth,
+            intrinsics: *k,
+            t_map_camera: *t_map_camera,
             stamp,
         })
     }

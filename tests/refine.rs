@@ -8,34 +8,16 @@ use nalgebra::Point3;
 use plantnav::camera::{PinholeIntrinsics, optical_pose};
 use plantnav::costmap::{CostmapGeometry, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap, PlantLayer};
 use plantnav::frame::SemanticClass;
-use plantnav::head::{CosineHead, HeadRow, RowOrigin};
+use plantnav::head::CosineHead;
 use plantnav::imprint::ImprintMethod;
 use plantnav::keyframes::Keyframe;
 use plantnav::refine::{GuardConfig, GuardDecision, MaskMode, RefineConfig, Refiner};
-use plantnav::scene_model::{FeatureMap, SceneOutput};
-use plantnav::synthetic::{LabelledBox, SyntheticScene};
+use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
 use plantnav::touch::HandKeypoint;
 use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
 
-const D: usize = 4;
-
 fn base_head() -> CosineHead {
-    let row = |class, i: usize| {
-        let mut w = vec![0.0; D];
-        w[i] = 1.0;
-        HeadRow { class, origin: RowOrigin::Base, weight: w, min_cos: None, traversability: None, note: String::new() }
-    };
-    CosineHead::new(
-        D,
-        16.0,
-        vec![row(SemanticClass::Plant, 0), row(SemanticClass::ArtificialObject, 1), row(SemanticClass::Ground, 2)],
-    )
-    .unwrap()
-}
-
-/// The unfamiliar plant: closest to "artificial" (cos 0.6) but mostly along e3.
-fn novel() -> [f32; D] {
-    [0.0, 0.6, 0.0, 0.8]
+    toy_head()
 }
 
 struct Scene {
@@ -56,32 +38,7 @@ fn scene() -> Scene {
 /// A keyframe whose features follow the ground truth: plant → novel, box → e1, ground → e2.
 fn keyframe(s: &Scene, stamp: f64) -> Keyframe {
     let t = optical_pose(Point3::new(0.0, 0.0, 0.6), 0.0, 0.3);
-    let frame = s.scene.render(&s.k, &t, 4, 1.0, stamp).unwrap();
-    let sem = &frame.semantics;
-    let mut data = Vec::new();
-    let mut trav = Vec::new();
-    for row in 0..sem.height() {
-        for col in 0..sem.width() {
-            let p = sem.class_probs(col, row);
-            let v: [f32; D] = if p[0] > 0.5 {
-                novel()
-            } else if p[1] > 0.5 {
-                [0.0, 1.0, 0.0, 0.0]
-            } else {
-                [0.0, 0.0, 1.0, 0.0]
-            };
-            data.extend(v);
-            trav.push(0.2);
-        }
-    }
-    let features = FeatureMap::new(sem.width(), sem.height(), D, data).unwrap();
-    Keyframe {
-        output: SceneOutput::new(features, trav).unwrap(),
-        depth: frame.depth,
-        intrinsics: s.k,
-        t_map_camera: t,
-        stamp,
-    }
+    s.scene.render_keyframe(&s.k, &t, 4, stamp, toy_features).unwrap()
 }
 
 fn costmap(map: &mut VoxelMap) -> LayeredCostmap {

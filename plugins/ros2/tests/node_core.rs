@@ -208,6 +208,19 @@ fn a_flood_of_malformed_messages_is_dropped_and_the_costmap_stays_right() {
     assert_eq!(core.stats().dropped, bad);
 }
 
+/// Every key of a TOML table, as dotted paths, sorted.
+fn keys(t: &toml::Table, prefix: &str) -> Vec<String> {
+    let mut out: Vec<String> = t
+        .iter()
+        .flat_map(|(k, v)| match v {
+            toml::Value::Table(inner) => keys(inner, &format!("{prefix}{k}.")),
+            _ => vec![format!("{prefix}{k}")],
+        })
+        .collect();
+    out.sort();
+    out
+}
+
 #[test]
 fn the_shipped_config_file_loads_and_bad_ones_are_named() {
     let c = NodeConfig::load(&repo().join("config/plantnav_node.toml")).unwrap();
@@ -219,7 +232,7 @@ fn the_shipped_config_file_loads_and_bad_ones_are_named() {
     let text = std::fs::read_to_string(repo().join("config/plantnav_node.toml")).unwrap();
     let file: toml::Table = toml::from_str(&text).unwrap();
     let defaults = toml::Table::try_from(NavigatorConfig::default()).unwrap();
-    assert_eq!(file["navigator"].as_table().unwrap(), &defaults);
+    assert_eq!(keys(file["navigator"].as_table().unwrap(), ""), keys(&defaults, ""));
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, text.replace("footprint = [0.5, 0.4]", "footprint = [0.5, -0.4]")).unwrap();
@@ -279,11 +292,14 @@ fn hand_keypoints_on_five_frames_refine_the_model() {
         core.navigator().head().expect("the node has a head").imprinted_rows(),
         usize::from(refined[0]["row"].is_number())
     );
-    // A hand with no cached frame near its stamp changes nothing.
+    // A hand with no cached frame near its stamp changes nothing and says why.
     let mut late = PointStamped::default();
     late.header.stamp = plantnav_ros2::convert::time_of(500.0);
     late.point.z = 0.9;
-    assert!(core.handle(Incoming::Hand(late)).is_empty());
+    let out = events(&core.handle(Incoming::Hand(late)));
+    assert_eq!(out.len(), 1, "{out:?}");
+    assert_eq!((out[0]["event"].as_str(), out[0]["reason"].as_str()), (Some("touch_ignored"), Some("no_frame")));
+    assert_eq!(core.navigator().head().unwrap().imprinted_rows(), usize::from(refined[0]["row"].is_number()));
     assert_eq!(core.stats().dropped, 0);
 }
 

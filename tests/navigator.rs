@@ -1,0 +1,300 @@
+//! The navigator on a synthetic aisle: leaves of a variety the toy model
+//! never saw lie across it between two walls. Before a touch the way is
+//! blocked (one `Stuck`); five touch frames on the leaves refine the head,
+//! the replay clears them at once, the walls stay lethal and a path opens;
+//! undo closes it again, reloading the head opens it (`Unstuck`). Also: touches that
+//! teach nothing say why, bad frames are dropped with the reason, bad
+//! settings name the field, the head saves and loads.
+
+use nalgebra::{Isometry3, Point2, Point3};
+use plantnav::camera::{PinholeIntrinsics, optical_pose};
+use plantnav::costmap::LETHAL_OBSTACLE;
+use plantnav::frame::SemanticClass;
+use plantnav::keyframes::Keyframe;
+use plantnav::navigator::{
+    BasePose, NavEvent, Navigator, NavigatorConfig, NavigatorError, StuckReason, TouchIgnoredReason,
+};
+use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
+use plantnav::touch::HandKeypoint;
+
+const DT: f64 = 0.2;
+/// A cell on the leaves' front face, and one on the left wall's face.
+const LEAVES: (f64, f64) = (2.02, 0.0);
+const WALL: (f64, f64) = (1.02, 0.52);
+
+struct RowEnd {
+    camera: PinholeIntrinsics,
+    t_map_camera: Isometry3<f64>,
+    scene: SyntheticScene,
+}
+
+/// An aisle between two walls (real obstacles) to the costmap's end, with
+/// leaves across it 2 m ahead.
+fn row_end() -> RowEnd {
+    let wall = |y0, y1| LabelledBox::new([0.3, y0, 0.0], [3.5, y1, 0.8], SemanticClass::ArtificialObject, 0.0);
+    let leaves = LabelledBox::new([2.0, -0.5, 0.0], [2.3, 0.5, 0.4], SemanticClass::Plant, 0.2);
+    RowEnd {
+        camera: PinholeIntrinsics::from_fov(1.5, 160, 120).unwrap(),
+        t_map_camera: optical_pose(Point3::new(0.0, 0.0, 0.6), 0.0, 0.3),
+        scene: SyntheticScene::ground_only().with_box(wall(0.5, 0.9)).with_box(wall(-0.9, -0.5)).with_box(leaves),
+    }
+}
+
+/// Events in short, for assertion messages (a report's masks are long).
+fn kinds(events: &[NavEvent]) -> Vec<String> {
+    events
+        .iter()
+        .map(|e| match e {
+            NavEvent::Refined(r) => format!("Refined(row {:?}, {})", r.report.row, r.report.guard),
+            NavEvent::Stuck(r) => format!("Stuck({:?})", r.reason),
+            other => format!("{other:?}"),
+        })
+        .collect()
+}
+
+fn config() -> NavigatorConfig {
+    let mut c = NavigatorConfig::default();
+    (c.costmap.origin, c.costmap.size) = ([-0.5, -1.0], [3.5, 2.0]);
+    c
+}
+
+impl RowEnd {
+    fn keyframe(&self, stamp: f64) -> Keyframe {
+        self.scene.render_keyframe(&self.camera, &self.t_map_camera, 4, stamp, toy_features).unwrap()
+    }
+
+    /// The hand on the leaves' front face.
+    fn hand(&self) -> HandKeypoint {
+        let (u, v) = self.camera.project(&(self.t_map_camera.inverse() * Point3::new(2.0, 0.0, 0.2))).unwrap();
+        HandKeypoint { u, v, confidence: 0.9 }
+    }
+
+    /// A navigator that has seen `frames` frames from the start, with a goal behind the leaves.
+    fn navigator(&self, frames: usize) -> Navigator<'static> {
+        let mut nav = Navigator::new(config()).unwrap().with_head(toy_head()).unwrap();
+        nav.set_goal(Point2::new(2.8, 0.0)).unwrap();
+        for i in 0..frames {
+            self.step(&mut nav, i as f64 * DT);
+        }
+        nav
+    }
+
+    fn step(&self, nav: &mut Navigator<'_>, stamp: f64) {
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+        let update = nav.observe_output(self.keyframe(stamp)).unwrap();
+        assert!(update.events.is_empty(), "{:?}", update.events);
+    }
+
+    /// Five touch frames; the event of the last.
+    fn touch(&self, nav: &mut Navigator<'_>, from: f64) -> Vec<NavEvent> {
+        (1..=5)
+            .filter_map(|i| {
+                let stamp = from + f64::from(i) * DT;
+                self.step(nav, stamp);
+                nav.hand(&self.hand(), stamp).unwrap()
+            })
+            .collect()
+    }
+}
+
+fn lethal(nav: &Navigator<'_>, x: f64, y: f64) -> bool {
+    nav.costmap().cost_at(x, y) == Some(LETHAL_OBSTACLE)
+}
+
+#[test]
+fn a_touch_clears_the_leaves_and_keeps_the_walls() {
+    let s = row_end();
+    let mut nav = s.navigator(3);
+    assert!(
+        lethal(&nav, LEAVES.0, LEAVES.1) && lethal(&nav, WALL.0, WALL.1),
+        "leaves and wall lethal before the touch"
+    );
+    let planned = nav.plan().unwrap();
+    assert!(!planned.outcome.is_path());
+    let [NavEvent::Stuck(stuck)] = planned.events.as_slice() else { panic!("{:?}", planned.events) };
+    assert_eq!(stuck.reason, StuckReason::NoPath);
+    assert!(!stuck.blocking_cells.is_empty() && stuck.blocking_voxels > 0);
+    let on_leaves = |p: &[f64; 2]| (2.0..2.3).contains(&p[0]) && p[1].abs() < 0.5;
+    assert!(stuck.blocking_points.iter().any(on_leaves), "{:?}", stuck.blocking_points);
+    assert!(nav.plan().unwrap().events.is_empty(), "stuck is raised once");
+
+    let events = s.touch(&mut nav, 1.0);
+    let [NavEvent::Refined(r)] = events.as_slice() else { panic!("{:?}", kinds(&events)) };
+    assert!(r.report.row.is_some(), "{}", r.report.guard);
+    assert!(r.cells_cleared > 0 && r.path_open);
+    assert!(nav.stuck().is_none(), "a refinement that adds a row clears the stuck state");
+    assert!(!lethal(&nav, LEAVES.0, LEAVES.1), "the leaves are passable at once");
+    assert!(lethal(&nav, WALL.0, WALL.1), "the wall stays lethal");
+    let planned = nav.plan().unwrap();
+    let plantnav::planner::PlanOutcome::Path(path) = &planned.outcome else { panic!("no path after the touch") };
+    assert!(path.waypoints.iter().all(|w| w.1.abs() < 0.5), "never through a wall: {:?}", path.waypoints);
+
+    // Undo: the leaves are lethal again; stuck is raised anew.
+    assert!(nav.undo_refinement().unwrap());
+    assert!(lethal(&nav, LEAVES.0, LEAVES.1));
+    let planned = nav.plan().unwrap();
+    assert!(matches!(planned.events.as_slice(), [NavEvent::Stuck(_)]), "{:?}", kinds(&planned.events));
+    assert!(!nav.undo_refinement().unwrap(), "nothing left to undo");
+}
+
+#[test]
+fn stuck_then_unstuck_follows_the_path() {
+    let s = row_end();
+    let mut nav = s.navigator(2);
+    let events = nav.plan().unwrap().events;
+    assert!(matches!(events.as_slice(), [NavEvent::Stuck(_)]), "{:?}", kinds(&events));
+    s.touch(&mut nav, 1.0);
+    // The refinement cleared the latch, so the path raises no Unstuck.
+    let planned = nav.plan().unwrap();
+    assert!(planned.outcome.is_path() && planned.events.is_empty(), "{:?}", kinds(&planned.events));
+    // Stuck, then the way opens without a refinement (undo, then redo by
+    // loading the head): Unstuck with the path's length.
+    let dir = tempfile::tempdir().unwrap();
+    nav.save_head(&dir.path().join("h.json")).unwrap();
+    nav.undo_refinement().unwrap();
+    assert!(matches!(nav.plan().unwrap().events.as_slice(), [NavEvent::Stuck(_)]));
+    nav.load_head(&dir.path().join("h.json")).unwrap();
+    let events = nav.plan().unwrap().events;
+    let [NavEvent::Unstuck { path_length, .. }] = events.as_slice() else { panic!("{:?}", kinds(&events)) };
+    assert!(*path_length > 2.0);
+    // A new goal clears the stuck state.
+    nav.undo_refinement().unwrap();
+    nav.plan().unwrap();
+    assert!(nav.stuck().is_some());
+    nav.set_goal(Point2::new(0.8, 0.0)).unwrap();
+    assert!(nav.stuck().is_none(), "a new goal clears the stuck state");
+    assert!(nav.plan().unwrap().events.is_empty());
+}
+
+#[test]
+fn touches_that_teach_nothing_say_why() {
+    let s = row_end();
+    // No head: nothing to refine.
+    let mut bare = Navigator::new(config()).unwrap();
+    let e = bare.hand(&s.hand(), 0.0).unwrap();
+    assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NoHead, .. })), "{e:?}");
+    assert!(matches!(bare.observe_output(s.keyframe(0.0)), Err(NavigatorError::NoHead)));
+
+    let mut nav = s.navigator(2);
+    // No cached frame near the stamp.
+    let e = nav.hand(&s.hand(), 50.0).unwrap();
+    assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NoFrame, .. })), "{e:?}");
+    // A hand in the air: no depth around the keypoint (above the horizon).
+    let sky = HandKeypoint { u: 80.0, v: 1.0, confidence: 0.9 };
+    let e = nav.hand(&sky, DT).unwrap();
+    assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NoHandDepth, .. })), "{e:?}");
+    // Not confident.
+    let unsure = HandKeypoint { confidence: 0.1, ..s.hand() };
+    let e = nav.hand(&unsure, DT).unwrap();
+    assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NoHandDepth, .. })), "{e:?}");
+    // Touching the leaves again once they are plant: already plant.
+    s.touch(&mut nav, 1.0);
+    let events = s.touch(&mut nav, 3.0);
+    let ignored =
+        events.iter().any(|e| matches!(e, NavEvent::TouchIgnored { reason: TouchIgnoredReason::AlreadyPlant, .. }));
+    assert!(ignored, "{:?}", kinds(&events));
+}
+
+#[test]
+fn bad_frames_are_dropped_with_the_reason() {
+    let s = row_end();
+    let mut nav = s.navigator(3);
+    let before = nav.costmap().clone();
+    let update = nav.observe_output(s.keyframe(0.1)).unwrap();
+    let [NavEvent::FrameDropped { reason, .. }] = update.events.as_slice() else {
+        panic!("{:?}", kinds(&update.events))
+    };
+    assert!(reason.contains("older"), "{reason}");
+    let mut k = s.keyframe(10.0);
+    k.t_map_camera.translation.x = f64::NAN;
+    let update = nav.observe_output(k).unwrap();
+    assert!(matches!(update.events.as_slice(), [NavEvent::FrameDropped { .. }]), "{:?}", update.events);
+    let mut k = s.keyframe(f64::NAN);
+    k.stamp = f64::NAN;
+    assert!(!nav.observe_output(k).unwrap().events.is_empty());
+    assert_eq!(nav.costmap(), &before, "a dropped frame changes nothing");
+}
+
+#[test]
+fn bad_settings_and_requests_name_the_problem() {
+    let mut c = config();
+    c.robot.footprint = [0.5, f64::NAN];
+    assert!(Navigator::new(c).unwrap_err().to_string().contains("robot.footprint"));
+    let mut c = config();
+    c.costmap.resolution = 1e-9;
+    assert!(Navigator::new(c).unwrap_err().to_string().contains("costmap.size"));
+    let mut c = config();
+    c.progress.movement_time_allowance = -1.0;
+    assert!(Navigator::new(c).unwrap_err().to_string().contains("movement_time_allowance"));
+    let mut c = config();
+    c.refine.frames = 0;
+    assert!(Navigator::new(c).unwrap_err().to_string().contains("refine"));
+
+    let mut nav = Navigator::new(config()).unwrap();
+    assert!(matches!(nav.plan(), Err(NavigatorError::NotReady("goal"))));
+    assert!(nav.set_goal(Point2::new(50.0, 0.0)).unwrap_err().to_string().contains("not inside the costmap"));
+    nav.set_goal(Point2::new(1.0, 0.0)).unwrap();
+    assert!(matches!(nav.plan(), Err(NavigatorError::NotReady("base_pose"))));
+    let nan = BasePose { position: Point2::new(f64::NAN, 0.0), yaw: 0.0 };
+    assert!(nav.set_base_pose(nan, 0.0).is_err());
+    // The robot off the map is a planner error, not "stuck".
+    nav.set_base_pose(BasePose { position: Point2::new(-30.0, 0.0), yaw: 0.0 }, 0.0).unwrap();
+    assert!(matches!(nav.plan(), Err(NavigatorError::Plan(_))));
+    assert!(nav.stuck().is_none());
+}
+
+#[test]
+fn no_progress_while_driving_is_stuck_and_waiting_is_not() {
+    let s = row_end();
+    let mut nav = s.navigator(1);
+    nav.set_goal(Point2::new(0.8, 0.0)).unwrap();
+    let pose = BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 };
+    // Waiting (no speed) for 10 s: not stuck.
+    for i in 0..50 {
+        nav.set_base_pose(pose, f64::from(i) * DT).unwrap();
+        assert!(nav.check_progress(0.0).unwrap().is_none());
+    }
+    // Driving without moving: stuck after 4 s, naming cells ahead.
+    let mut raised = None;
+    for i in 50..80 {
+        nav.set_base_pose(pose, f64::from(i) * DT).unwrap();
+        if let Some(e) = nav.check_progress(0.3).unwrap() {
+            raised.get_or_insert((i, e));
+        }
+    }
+    let (i, NavEvent::Stuck(r)) = raised.expect("no progress") else { panic!() };
+    assert_eq!(r.reason, StuckReason::NoProgress);
+    assert!((70..=72).contains(&i), "after the 4 s allowance, at step {i}");
+    assert_eq!(nav.stuck(), Some(StuckReason::NoProgress));
+}
+
+#[test]
+fn reset_and_the_head_round_trip() {
+    let s = row_end();
+    let mut nav = s.navigator(3);
+    s.touch(&mut nav, 1.0);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("heads/refined.json");
+    nav.save_head(&path).unwrap();
+    nav.reset().unwrap();
+    assert!(nav.voxel_map().is_empty() && nav.goal().is_none());
+    assert_eq!(nav.head().unwrap().imprinted_rows(), 1, "reset keeps the head");
+
+    // A fresh navigator with the saved head sees the leaves as passable at once.
+    let mut fresh = s.navigator(0);
+    fresh.load_head(&path).unwrap();
+    for i in 0..3 {
+        s.step(&mut fresh, f64::from(i) * DT);
+    }
+    assert!(!lethal(&fresh, LEAVES.0, LEAVES.1) && lethal(&fresh, WALL.0, WALL.1));
+    assert!(fresh.load_head(&dir.path().join("missing.json")).unwrap_err().to_string().contains("missing.json"));
+
+    // With a head output, every refinement is saved.
+    let out = dir.path().join("auto.json");
+    let mut nav = s.navigator(0).with_head_output(&out);
+    for i in 0..3 {
+        s.step(&mut nav, f64::from(i) * DT);
+    }
+    s.touch(&mut nav, 1.0);
+    assert_eq!(plantnav::head::CosineHead::load(&out).unwrap().imprinted_rows(), 1);
+}
