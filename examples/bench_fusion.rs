@@ -8,6 +8,7 @@
 //!
 //! `cargo run --release --example bench_fusion [-- --repeats N]`
 
+use plantnav::stats::median;
 use std::io::Write;
 use std::process::Command;
 use std::time::Instant;
@@ -19,11 +20,6 @@ use plantnav::voxel_map::VoxelMapConfig;
 
 #[path = "../benches/workloads.rs"]
 mod workloads;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
 
 /// Median seconds of `f` over `n` runs.
 fn time(n: usize, mut f: impl FnMut()) -> f64 {

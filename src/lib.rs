@@ -57,6 +57,7 @@ pub mod planner;
 pub mod progress;
 pub mod refine;
 pub mod scene_model;
+pub mod stats;
 pub mod synthetic;
 pub mod touch;
 pub mod voxel_map;

@@ -11,6 +11,7 @@
 //! holds no hand-edited number. `cargo run --release -p plantnav-eval
 //! --example evaluate` runs both.
 
+use plantnav::stats::median;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
@@ -322,11 +323,6 @@ fn with_rss_growth<T>(f: impl FnOnce() -> T) -> (T, u64) {
     stop.store(true, Ordering::Relaxed);
     let peak = sampler.join().unwrap_or(before);
     (value, peak.saturating_sub(before))
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    if v.is_empty() { 0.0 } else { v[v.len() / 2] }
 }
 
 fn rgb_image(set: &EvalSet, rgb: &[[u8; 3]]) -> Result<RgbImage, EvalError> {

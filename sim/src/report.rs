@@ -6,6 +6,7 @@ use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
 use plantnav::navigator::{StuckReport, describe_refinement};
 use plantnav::refine::RefineReport;
+use plantnav::touch::HandKeypoint;
 use std::path::PathBuf;
 
 use crate::render::RenderedFrame;
@@ -62,6 +63,8 @@ pub struct Report {
     pub path_after_refinement: Vec<bool>,
     /// Frames in which the person's hand was detected while touching.
     pub touch_keypoints: usize,
+    /// The hand keypoints handed to the navigator, with their stamps.
+    pub touches: Vec<(f64, HandKeypoint)>,
     /// `stay_lethal` points that a planned path crossed.
     pub planned_through: Vec<[f64; 2]>,
     /// `stay_lethal` points and whether their cell was lethal at the end.
@@ -92,6 +95,7 @@ impl Report {
             cells_cleared: Vec::new(),
             path_after_refinement: Vec::new(),
             touch_keypoints: 0,
+            touches: Vec::new(),
             planned_through: Vec::new(),
             stay_lethal: Vec::new(),
             timings: StageTimings::default(),

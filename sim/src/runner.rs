@@ -10,6 +10,7 @@
 //! replays the cached keyframes; the planner then runs on the updated
 //! costmap at once.
 
+use plantnav::stats::median;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -45,14 +46,6 @@ pub struct RunOptions {
     pub trace: bool,
     /// Save the refined head here (atomically) after every refinement.
     pub head_out: Option<PathBuf>,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
 }
 
 /// How long a stuck robot waits after the person has walked back out of
@@ -306,6 +299,7 @@ impl<'a> Run<'a> {
             return Ok(());
         }
         self.report.touch_keypoints += 1;
+        self.report.touches.push((t, hand));
         match self.nav.hand(&hand, t)? {
             Some(NavEvent::Refined(r)) => {
                 if r.report.row.is_some() {

@@ -347,6 +347,11 @@ impl<'s> Navigator<'s> {
         self
     }
 
+    /// Replaces the sink.
+    pub fn set_sink(&mut self, sink: impl LogSink + 's) {
+        self.sink = Box::new(sink);
+    }
+
     /// Saves the head here (atomically) after every refinement or undo.
     pub fn with_head_output(mut self, path: impl Into<PathBuf>) -> Self {
         self.head_out = Some(path.into());

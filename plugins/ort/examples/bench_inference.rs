@@ -5,6 +5,7 @@
 //! `cargo run --release -p plantnav-ort --example bench_inference`
 //! Targets: <= 40 ms inference at 320x240 with 2 threads; whole frame >= 15 Hz.
 
+use plantnav::stats::median;
 use std::time::Instant;
 
 use plantnav::camera::PinholeIntrinsics;
@@ -22,11 +23,6 @@ use plantnav_sim::{CameraRig, RenderedFrame, Renderer};
 /// The repository's shipped model.
 fn shipped() -> ModelFiles {
     ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -6,6 +6,7 @@
 //! `cargo run --release -p plantnav-ort --example bench_refine`
 //! Targets: imprint <= 2 ms; with the forward passes <= 5x one inference.
 
+use plantnav::stats::median;
 use std::time::Instant;
 
 use plantnav::camera::PinholeIntrinsics;
@@ -24,11 +25,6 @@ use plantnav_sim::{CameraRig, Renderer};
 /// The repository's shipped model.
 fn shipped() -> ModelFiles {
     ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
 }
 
 fn time_ms(runs: usize, mut f: impl FnMut()) -> f64 {

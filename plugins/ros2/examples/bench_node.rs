@@ -3,6 +3,7 @@
 //!
 //! `cargo run --release -p plantnav-ros2 --example bench_node`
 
+use plantnav::stats::median;
 use std::path::Path;
 use std::time::Instant;
 
@@ -13,11 +14,6 @@ use plantnav_ros2::core::{Incoming, NodeCore};
 #[path = "../tests/support/sim_camera.rs"]
 mod sim_camera;
 use sim_camera::crate_frames;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");

@@ -155,6 +155,15 @@ pub struct NodeConfig {
     /// Mapping, costmap, refinement, planning.
     #[serde(default)]
     pub navigator: NavigatorConfig,
+    /// A nav2 map_server YAML of the surveyed structure (row pots and stems,
+    /// pipes) with the costmap's geometry: a static layer, never blamed for
+    /// a blockage. Relative to this file.
+    #[serde(default)]
+    pub known_structure: Option<PathBuf>,
+    /// Record every stage in Rerun: an `.rrd` file (relative to this file)
+    /// or a viewer's URL (`rerun+http://127.0.0.1:9876/proxy`).
+    #[serde(default)]
+    pub rerun: Option<String>,
     /// Publications.
     #[serde(default)]
     pub publish: PublishConfig,
@@ -208,6 +217,8 @@ impl NodeConfig {
             pose: PoseSource::default(),
             sync: SyncConfig::default(),
             navigator: NavigatorConfig::default(),
+            known_structure: None,
+            rerun: None,
             publish: PublishConfig::default(),
         }
     }
@@ -219,10 +230,13 @@ impl NodeConfig {
         let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
         let mut c: NodeConfig = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        for p in [&mut c.model.model, &mut c.head] {
+        for p in [&mut c.model.model, &mut c.head].into_iter().chain(c.known_structure.as_mut()) {
             if p.is_relative() {
                 *p = dir.join(&*p);
             }
+        }
+        if let Some(r) = c.rerun.as_mut().filter(|r| !r.starts_with("rerun+") && Path::new(r.as_str()).is_relative()) {
+            *r = dir.join(r.as_str()).display().to_string();
         }
         c.sync.validate().map_err(bad)?;
         c.navigator.validate().map_err(|e| bad(format!("navigator.{e}")))?;

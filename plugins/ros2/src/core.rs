@@ -125,7 +125,12 @@ impl NodeCore {
         head: CosineHead,
     ) -> Result<Self, NodeError> {
         head.check_dim(model.feature_dim()).map_err(|e| NodeError::Model(e.to_string()))?;
-        let navigator = Navigator::new(config.navigator)?.with_head(head)?;
+        let mut navigator = Navigator::new(config.navigator)?.with_head(head)?;
+        if let Some(path) = &config.known_structure {
+            let grid = plantnav::costmap::load_map_server(path)
+                .map_err(|e| NodeError::Config { path: path.display().to_string(), message: e.to_string() })?;
+            navigator = navigator.with_known_structure(grid)?;
+        }
         let t = &config.topics;
         let pose_topic = match config.pose {
             PoseSource::PoseStamped => &t.camera_pose,
@@ -156,6 +161,11 @@ impl NodeCore {
     /// The configuration.
     pub fn config(&self) -> &NodeConfig {
         &self.config
+    }
+
+    /// Reports every stage to `sink` (e.g. plantnav-rerun's).
+    pub fn set_sink(&mut self, sink: impl plantnav::log_sink::LogSink + 'static) {
+        self.navigator.set_sink(sink);
     }
 
     /// The navigator (costmap, voxel map, head, stuck state).
@@ -309,6 +319,11 @@ impl NodeCore {
         if c != d || c != i {
             return Err(FrameError::Size { colour: c, depth: d, info: i });
         }
+        let sink = self.navigator.sink();
+        sink.set_time(self.stats.frames, frame.stamp);
+        sink.camera(&k, &frame.t_map_camera);
+        sink.rgb(frame.rgb.width(), frame.rgb.height(), frame.rgb.pixels());
+        sink.depth(&frame.depth);
         self.navigator.set_base_pose(base_pose(&frame.t_map_camera, self.mount.as_ref()), frame.stamp)?;
         let SyncedFrame { rgb, depth, t_map_camera, stamp } = frame;
         let sensor = SensorFrame { rgb, depth, intrinsics: k, t_map_camera, stamp };

@@ -7,6 +7,7 @@
 //! message that cannot be used is logged with its reason and dropped; the
 //! node keeps running.
 
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -129,13 +130,29 @@ pub struct PlantnavNode {
     io: Io,
     _node: Node,
     _context: Context,
+    /// The Rerun recording the core's sink writes to, flushed when the node stops.
+    recording: Option<plantnav_rerun::rerun::RecordingStream>,
 }
 
 impl PlantnavNode {
     /// Loads the model, joins the ROS 2 domain of `ROS_DOMAIN_ID`, creates
     /// the topics.
     pub fn start(config: NodeConfig) -> Result<Self, NodeError> {
-        let core = NodeCore::new(config)?;
+        let mut core = NodeCore::new(config)?;
+        let recording = match &core.config().rerun {
+            Some(target) => {
+                let sink = if target.starts_with("rerun+") {
+                    plantnav_rerun::RerunSink::connect(target)
+                } else {
+                    plantnav_rerun::RerunSink::save(Path::new(target))
+                }
+                .map_err(|e| NodeError::Config { path: target.clone(), message: e.to_string() })?;
+                let stream = sink.stream().clone();
+                core.set_sink(sink);
+                Some(stream)
+            }
+            None => None,
+        };
         let config = core.config();
         let domain = domain_id()?;
         let participant = DomainParticipantBuilder::new(domain).build().map_err(ros)?;
@@ -174,7 +191,7 @@ impl PlantnavNode {
             events: advertise(&mut node, &t.events, "std_msgs", "String", event_qos())?,
         };
         info!(domain, name = %config.name, "plantnav node up");
-        Ok(Self { core, io, _node: node, _context: context })
+        Ok(Self { core, io, _node: node, _context: context, recording })
     }
 
     /// Counts so far.
@@ -234,6 +251,11 @@ impl PlantnavNode {
                 info!(stats = ?self.stats(), "running");
                 report = Instant::now();
             }
+        }
+        if let Some(r) = &self.recording
+            && let Err(e) = r.flush_blocking()
+        {
+            tracing::warn!(error = %e, "rerun: flush failed");
         }
         self.stats()
     }

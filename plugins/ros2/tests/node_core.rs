@@ -348,3 +348,28 @@ fn the_camera_pose_can_come_from_tf() {
     assert_eq!(core.stats().dropped, 12 - 8, "the sync buffer (8) waits, the rest is dropped");
     assert!(ev.iter().any(|e| e["reason"].as_str().is_some_and(|r| r.contains("somewhere_else"))), "{ev:?}");
 }
+
+#[test]
+fn the_node_records_every_stage_to_rerun() {
+    use plantnav_rerun::rerun::log::{Chunk, LogMsg};
+    let (rec, storage) = plantnav_rerun::rerun::RecordingStreamBuilder::new("plantnav-node-test").memory().unwrap();
+    let stream = rec.clone();
+    let mut core = NodeCore::new(config()).unwrap();
+    core.set_sink(plantnav_rerun::RerunSink::new(rec));
+    let frames = crate_frames(4, 20.0, 160, 120).unwrap();
+    for f in &frames {
+        feed(&mut core, f);
+    }
+    stream.flush_blocking().unwrap();
+    let mut paths = std::collections::BTreeMap::<String, usize>::new();
+    for msg in storage.take() {
+        if let LogMsg::ArrowMsg(_, arrow) = msg {
+            let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+            *paths.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
+        }
+    }
+    for path in ["/world/camera/rgb", "/world/camera/depth", "/world/camera/segmentation", "/costmap", "/world/robot"] {
+        let n = paths.get(path).copied().unwrap_or(0);
+        assert!(n >= frames.len(), "{path}: {n} rows for {} frames; logged: {paths:?}", frames.len());
+    }
+}

@@ -1,4 +1,4 @@
-//! `plantnav_node --config FILE.toml`: the plantnav ROS 2 node. Runs until
+//! `plantnav_node --config FILE.toml [--rerun FILE.rrd | URL]`: the plantnav ROS 2 node. Runs until
 //! SIGINT or SIGTERM; `RUST_LOG` sets the log level (default `info`), and
 //! `ROS_DOMAIN_ID` the DDS domain.
 
@@ -17,6 +17,10 @@ struct Args {
     /// The node's config file (see config/plantnav_node.toml).
     #[arg(long)]
     config: PathBuf,
+    /// Record every stage in Rerun: an `.rrd` file or a viewer's URL
+    /// (`rerun+http://127.0.0.1:9876/proxy`); overrides the config's `rerun`.
+    #[arg(long)]
+    rerun: Option<String>,
 }
 
 fn main() -> ExitCode {
@@ -34,7 +38,9 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
-    let node = NodeConfig::load(&args.config).and_then(PlantnavNode::start);
+    let node = NodeConfig::load(&args.config)
+        .map(|c| NodeConfig { rerun: args.rerun.clone().or(c.rerun.clone()), ..c })
+        .and_then(PlantnavNode::start);
     match node {
         Ok(mut node) => {
             let stats = node.run(&stop);
