@@ -401,9 +401,7 @@ impl<'a> Run<'a> {
     }
 
     fn finish(mut self) -> Result<Report, SimError> {
-        let t = self.report.sim_time;
-        self.nav.set_base_pose(self.base_pose(), t)?;
-        self.report.path_at_end = self.nav.plan_outcome().is_ok_and(|o| o.is_path());
+        self.report.path_at_end = self.nav.plan_from(self.base_pose().position).is_ok_and(|o| o.is_path());
         let costmap = self.nav.costmap();
         self.report.stay_lethal = (self.scenario.spec.expect.stay_lethal.iter())
             .map(|p| (*p, costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE)))

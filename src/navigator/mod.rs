@@ -522,9 +522,13 @@ impl<'s> Navigator<'s> {
     /// Plans from the base pose to the goal without touching the stuck
     /// state or the sink (a query; [`plan`](Self::plan) is the loop's step).
     pub fn plan_outcome(&self) -> Result<PlanOutcome, NavigatorError> {
+        self.plan_from(self.base()?.0.position)
+    }
+
+    /// Plans from `position` to the goal: a query, like [`plan_outcome`](Self::plan_outcome).
+    pub fn plan_from(&self, position: Point2<f64>) -> Result<PlanOutcome, NavigatorError> {
         let goal = self.goal.ok_or(NavigatorError::NotReady("goal"))?;
-        let (base, _) = self.base()?;
-        let from = (base.position.x, base.position.y);
+        let from = (position.x, position.y);
         Ok(self.planner.plan_with_fixed(self.costmap.master(), self.fixed.as_ref(), from, (goal.x, goal.y))?)
     }
 
