@@ -522,6 +522,7 @@ impl<'s> Navigator<'s> {
     /// Plans from the base pose to the goal without touching the stuck
     /// state or the sink (a query; [`plan`](Self::plan) is the loop's step).
     pub fn plan_outcome(&self) -> Result<PlanOutcome, NavigatorError> {
+        self.goal.ok_or(NavigatorError::NotReady("goal"))?;
         self.plan_from(self.base()?.0.position)
     }
 
