@@ -322,9 +322,11 @@ impl Refiner {
         self.head.semantic_image(&k.output)
     }
 
-    /// Caches a frame for replay and returns the frame to fuse.
+    /// Caches a frame for replay and returns the frame to fuse; a frame
+    /// whose parts disagree (sizes, pose, stamp) is an error and not cached.
     pub fn observe(&mut self, k: Keyframe) -> Result<Frame, HeadError> {
         let frame = frame_for(&self.head, &k)?;
+        frame.validate()?;
         self.cache.push(k);
         Ok(frame)
     }

@@ -267,17 +267,15 @@ fn build_costmap(
     config: &NavigatorConfig,
     structure: Option<&OccupancyGridData>,
 ) -> Result<(LayeredCostmap, Option<Costmap2D>), NavigatorError> {
+    // `config` is validated (Navigator::new): the layers take it as it is.
     let geometry = config.geometry()?;
-    let invalid =
-        |field: &str, m: &dyn std::fmt::Display| NavigatorError::Config { field: field.into(), message: m.to_string() };
     let mut costmap = LayeredCostmap::new(geometry);
     if let Some(grid) = structure {
         check_structure(grid, &geometry)?;
         costmap.add_layer(StaticLayer::new(grid.clone()));
     }
     let inflation = config.inflation();
-    costmap.add_layer(PlantLayer::try_new(config.costmap.plant_layer).map_err(|e| invalid("costmap.plant_layer", &e))?);
-    costmap.add_layer(InflationLayer::try_new(inflation).map_err(|e| invalid("costmap.inflation_radius", &e))?);
+    costmap.add_layer(PlantLayer::new(config.costmap.plant_layer)).add_layer(InflationLayer::new(inflation));
     // The known structure alone, inflated: what the blocker search may not blame.
     let fixed = structure.map(|grid| {
         let mut f = LayeredCostmap::new(geometry);
@@ -454,22 +452,22 @@ impl<'s> Navigator<'s> {
             return Ok(dropped(stamp, &reason));
         }
         let refiner = self.refiner.as_mut().ok_or(NavigatorError::NoHead)?;
-        let frame = match crate::refine::frame_for(refiner.head(), &keyframe).map(|f| (f.validate(), f)) {
-            Ok((Ok(_), f)) => f,
-            Ok((Err(e), _)) => return Ok(dropped(stamp, &e)),
-            Err(e) => return Ok(dropped(stamp, &e)),
-        };
-        if refiner.head().imprinted_rows() > 0 {
-            let rows = refiner.head().rows();
-            let won: Vec<bool> = refiner
-                .head()
+        let head = refiner.head();
+        if head.imprinted_rows() > 0 {
+            let rows = head.rows();
+            let won: Vec<bool> = head
                 .winning_rows(&keyframe.output)?
                 .iter()
                 .map(|&r| rows[r as usize].origin == RowOrigin::Imprinted)
                 .collect();
-            self.sink.imprinted_pixels(frame.semantics.width(), frame.semantics.height(), &won);
+            let (w, h) = (keyframe.output.features.width(), keyframe.output.features.height());
+            self.sink.imprinted_pixels(w, h, &won);
         }
-        refiner.observe(keyframe)?;
+        // Labels, validates and caches it; a frame whose parts disagree is not cached.
+        let frame = match refiner.observe(keyframe) {
+            Ok(f) => f,
+            Err(e) => return Ok(dropped(stamp, &e)),
+        };
         self.integrate(frame)
     }
 
@@ -479,9 +477,7 @@ impl<'s> Navigator<'s> {
         if let Some(reason) = self.stale(frame.stamp) {
             return Ok(dropped(frame.stamp, &reason));
         }
-        if let Err(e) = frame.validate() {
-            return Ok(dropped(frame.stamp, &e));
-        }
+        // The map validates the frame; a refused one comes back dropped.
         self.integrate(frame)
     }
 
