@@ -40,13 +40,17 @@ impl Keyframe {
 pub struct KeyframeCache {
     capacity: usize,
     frames: VecDeque<Keyframe>,
+    /// One frame kept beyond the capacity: the view when the robot got
+    /// stuck, before a person walked in front of what blocks it. Replays
+    /// relabel everything it saw, not only what the latest frames show.
+    pinned: Option<Keyframe>,
 }
 
 impl KeyframeCache {
     /// An empty cache of at most `capacity` frames (at least 1).
     pub fn new(capacity: usize) -> Self {
         let capacity = capacity.max(1);
-        Self { capacity, frames: VecDeque::with_capacity(capacity) }
+        Self { capacity, frames: VecDeque::with_capacity(capacity), pinned: None }
     }
 
     /// Adds a frame, dropping the oldest when full.
@@ -58,8 +62,18 @@ impl KeyframeCache {
     }
 
     /// The frames, oldest first.
-    pub fn frames(&self) -> impl ExactSizeIterator<Item = &Keyframe> + DoubleEndedIterator {
-        self.frames.iter()
+    pub fn frames(&self) -> impl DoubleEndedIterator<Item = &Keyframe> {
+        self.pinned.iter().chain(&self.frames)
+    }
+
+    /// The pinned frame, if any.
+    pub fn pinned(&self) -> Option<&Keyframe> {
+        self.pinned.as_ref()
+    }
+
+    /// Keeps the latest frame beyond the capacity (replacing one pinned before).
+    pub fn pin_latest(&mut self) {
+        self.pinned = self.frames.back().cloned();
     }
 
     /// The newest frame.
@@ -69,7 +83,7 @@ impl KeyframeCache {
 
     /// Number of frames held.
     pub fn len(&self) -> usize {
-        self.frames.len()
+        self.frames.len() + usize::from(self.pinned.is_some())
     }
 
     /// Whether no frame is held.
@@ -79,6 +93,6 @@ impl KeyframeCache {
 
     /// Bytes held by all frames.
     pub fn heap_bytes(&self) -> usize {
-        self.frames.iter().map(Keyframe::heap_bytes).sum()
+        self.frames().map(Keyframe::heap_bytes).sum()
     }
 }

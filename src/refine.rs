@@ -24,6 +24,7 @@
 //! cosines that brings the share under the bound), or rejected when no
 //! threshold does. Every decision is reported.
 
+use std::collections::HashSet;
 use std::path::Path;
 use std::time::Instant;
 
@@ -34,8 +35,8 @@ use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, dot};
 use crate::imprint::{ImprintError, ImprintMethod, ImprintPair, imprint};
 use crate::keyframes::{Keyframe, KeyframeCache};
 use crate::scene_model::FeatureMap;
-use crate::touch::{HandKeypoint, TouchConfig, coverage, interaction_mask, mark_touch};
-use crate::voxel_map::{VoxelMap, VoxelMapError};
+use crate::touch::{TouchConfig, coverage, mask_of_voxels};
+use crate::voxel_map::{VoxelKey, VoxelMap, VoxelMapError};
 
 /// Which pixels of the interaction mask train the new row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -228,9 +229,9 @@ struct TouchFrame {
 /// What [`Refiner::touch`] saw in one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TouchFrameReport {
-    /// The hand lifted into the map; `None` without confident keypoint or valid depth.
-    pub hand: Option<nalgebra::Point3<f64>>,
-    /// Depth pixels in interacted voxels in this frame.
+    /// Voxels this frame's touch marked.
+    pub marked: usize,
+    /// Depth pixels in the voxels touched since the last refinement, in this frame.
     pub mask_pixels: usize,
 }
 
@@ -240,6 +241,9 @@ pub struct Refiner {
     head: CosineHead,
     cache: KeyframeCache,
     touches: Vec<TouchFrame>,
+    /// The voxels touched since the last refinement: one touch's masks
+    /// never mix in what an earlier touch (a box, say) marked.
+    touched: HashSet<VoxelKey>,
 }
 
 impl std::fmt::Debug for Refiner {
@@ -249,6 +253,7 @@ impl std::fmt::Debug for Refiner {
             .field("rows", &self.head.rows().len())
             .field("keyframes", &self.cache.len())
             .field("touch_frames", &self.touches.len())
+            .field("touched_voxels", &self.touched.len())
             .finish()
     }
 }
@@ -264,22 +269,31 @@ pub fn frame_for(head: &CosineHead, k: &Keyframe) -> Result<Frame, HeadError> {
     })
 }
 
+/// A pixel whose fused traversability is below this is not passable
+/// (the plant layer's default `traversable_threshold`).
+const PASSABLE: f32 = 0.5;
+
 /// The training mask `M` of one frame (docs/DESIGN.md, method step 6): the interaction
 /// mask (`width × height`, the depth image's size) brought to feature
 /// resolution by area, keeping per `mode` only the feature pixels `head`
-/// does not call plant (false negatives) or only those it does.
+/// does not call plant (false negatives) or only those it does. With the
+/// network's `traversability` per feature pixel, a plant pixel below
+/// [`PASSABLE`] counts as not plant: the touch says it may be pushed
+/// through, which is what it still lacks.
 pub fn training_mask(
     head: &CosineHead,
     features: &FeatureMap,
+    traversability: Option<&[f32]>,
     interaction: &[bool],
-    width: u32,
-    height: u32,
+    (width, height): (u32, u32),
     mode: MaskMode,
 ) -> Vec<f32> {
     let stride = (width / features.width()).max(1);
     let mut m = coverage(interaction, width, height, stride);
-    for (w, x) in m.iter_mut().zip(features.pixels()) {
-        let plant = head.predict(x).is_plant();
+    for (i, (w, x)) in m.iter_mut().zip(features.pixels()).enumerate() {
+        let p = head.predict(x);
+        let passable = |t: f32| (1.0 - p.traversability_mass) * t + p.traversability_sum >= PASSABLE;
+        let plant = p.is_plant() && traversability.is_none_or(|t| passable(t[i]));
         let keep = match mode {
             MaskMode::FalseNegatives => !plant,
             MaskMode::PredictedPlant => plant,
@@ -299,7 +313,13 @@ impl Refiner {
     /// A refiner over a base (or previously refined) head.
     pub fn new(head: CosineHead, config: RefineConfig) -> Result<Self, RefineError> {
         config.validate()?;
-        Ok(Self { config, head, cache: KeyframeCache::new(config.keyframes), touches: Vec::new() })
+        Ok(Self {
+            config,
+            head,
+            cache: KeyframeCache::new(config.keyframes),
+            touches: Vec::new(),
+            touched: HashSet::new(),
+        })
     }
 
     /// The current head.
@@ -331,17 +351,19 @@ impl Refiner {
         Ok(frame)
     }
 
-    /// A frame with the touching hand: marks the voxels around the hand
-    /// (when its depth is valid), then keeps the frame as a touch frame when
-    /// its interaction mask is not empty.
-    pub fn touch(
-        &mut self,
-        map: &mut VoxelMap,
-        hand: &HandKeypoint,
-        k: &Keyframe,
-    ) -> Result<TouchFrameReport, RefineError> {
-        let touch = mark_touch(map, hand, &k.depth, &k.intrinsics, &k.t_map_camera, &self.config.touch, k.stamp)?;
-        let mask = interaction_mask(map, &k.depth, &k.intrinsics, &k.t_map_camera);
+    /// A frame with the touching hand and the voxels it touches (chosen
+    /// by the caller, e.g. [`crate::touch::HandReach::voxels`] of what the
+    /// map held before the hand came): marks them interacted, then keeps
+    /// the frame as a touch frame when the voxels touched since the last
+    /// refinement show in it.
+    pub fn touch(&mut self, map: &mut VoxelMap, keys: &[VoxelKey], k: &Keyframe) -> TouchFrameReport {
+        for &key in keys {
+            if let Some(v) = map.get_mut(key) {
+                v.interacted = Some(k.stamp);
+            }
+            self.touched.insert(key);
+        }
+        let mask = mask_of_voxels(map, &self.touched, &k.depth, &k.intrinsics, &k.t_map_camera);
         let mask_pixels = mask.iter().filter(|m| **m).count();
         if mask_pixels > 0 {
             self.touches.push(TouchFrame { keyframe: k.clone(), mask });
@@ -349,7 +371,20 @@ impl Refiner {
                 self.touches.remove(0);
             }
         }
-        Ok(TouchFrameReport { hand: touch.map(|t| t.point), mask_pixels })
+        TouchFrameReport { marked: keys.len(), mask_pixels }
+    }
+
+    /// Keeps the latest cached frame for every later replay (see
+    /// [`KeyframeCache::pin_latest`]): the navigator pins the view in which
+    /// the robot got stuck.
+    pub fn pin_latest(&mut self) {
+        self.cache.pin_latest();
+    }
+
+    /// Forgets the touch frames and touched voxels collected so far.
+    pub fn forget_touches(&mut self) {
+        self.touches.clear();
+        self.touched.clear();
     }
 
     /// Replaces the head (same D), forgets collected touch frames and
@@ -357,7 +392,7 @@ impl Refiner {
     pub fn replace_head(&mut self, head: CosineHead, map: &mut VoxelMap) -> Result<(), RefineError> {
         self.head.check_dim(head.dim())?;
         self.head = head;
-        self.touches.clear();
+        self.forget_touches();
         self.replay(map)?;
         Ok(())
     }
@@ -374,7 +409,15 @@ impl Refiner {
             return Err(RefineError::NotReady { have: self.touches.len(), need: self.config.frames });
         }
         let clock = Instant::now();
-        let touches = std::mem::take(&mut self.touches);
+        let mut touches = std::mem::take(&mut self.touches);
+        let touched = std::mem::take(&mut self.touched);
+        // The view before the person came shows what the hand now hides.
+        if let Some(k) = self.cache.pinned() {
+            let mask = mask_of_voxels(map, &touched, &k.depth, &k.intrinsics, &k.t_map_camera);
+            if mask.iter().any(|m| *m) {
+                touches.insert(0, TouchFrame { keyframe: k.clone(), mask });
+            }
+        }
         let mut union = touches[0].mask.clone();
         for t in &touches[1..] {
             if t.mask.len() == union.len() {
@@ -389,7 +432,8 @@ impl Refiner {
             .map(|t| {
                 let k = &t.keyframe;
                 let (w, h) = (k.depth.width(), k.depth.height());
-                training_mask(&self.head, &k.output.features, &union, w, h, self.config.mask_mode)
+                let o = &k.output;
+                training_mask(&self.head, &o.features, Some(&o.traversability), &union, (w, h), self.config.mask_mode)
             })
             .collect();
         let training_weight = masks.iter().flatten().map(|w| f64::from(*w)).sum();
@@ -412,7 +456,7 @@ impl Refiner {
             .iter()
             .flat_map(|p| p.features.pixels().zip(p.mask).filter(|(_, m)| **m > 0.0).map(|(x, _)| dot(&weight, x)))
             .collect();
-        let guard = self.guard(map, &weight, masked_cos);
+        let guard = self.guard(map, &touched, &weight, masked_cos);
         let guard_ms = clock.elapsed().as_secs_f64() * 1e3;
 
         let row = match guard {
@@ -449,13 +493,19 @@ impl Refiner {
     }
 
     /// Share of outside pixels the row turns into plant, for each threshold.
-    fn guard(&self, map: &VoxelMap, weight: &[f32], mut masked_cos: Vec<f32>) -> GuardDecision {
+    fn guard(
+        &self,
+        map: &VoxelMap,
+        touched: &HashSet<VoxelKey>,
+        weight: &[f32],
+        mut masked_cos: Vec<f32>,
+    ) -> GuardDecision {
         let bound = self.config.guard.max_outside_change;
         // Per outside pixel that is not plant now and that the row would win: its cosine.
         let mut flips: Vec<f32> = Vec::new();
         let mut outside = 0usize;
         for k in self.cache.frames() {
-            let mask = interaction_mask(map, &k.depth, &k.intrinsics, &k.t_map_camera);
+            let mask = mask_of_voxels(map, touched, &k.depth, &k.intrinsics, &k.t_map_camera);
             let cov = coverage(&mask, k.depth.width(), k.depth.height(), stride_of(k));
             for (x, c) in k.output.features.pixels().zip(&cov) {
                 if *c > 0.0 {

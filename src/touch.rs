@@ -22,11 +22,15 @@ pub struct TouchConfig {
     pub window: u32,
     /// Keypoints below this confidence are ignored.
     pub min_confidence: f32,
+    /// How far behind its visible surface the hand reaches, metres: depth
+    /// at the keypoint is the hand's own surface, and what it touches lies
+    /// behind it ([`mark_held_touch`] marks around that segment).
+    pub hand_depth: f64,
 }
 
 impl Default for TouchConfig {
     fn default() -> Self {
-        Self { radius: 0.05, window: 3, min_confidence: 0.5 }
+        Self { radius: 0.05, window: 3, min_confidence: 0.5, hand_depth: 0.09 }
     }
 }
 
@@ -35,6 +39,9 @@ impl TouchConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !(self.radius.is_finite() && self.radius > 0.0) {
             return Err(format!("touch radius {} must be > 0", self.radius));
+        }
+        if !(self.hand_depth.is_finite() && (0.0..=0.5).contains(&self.hand_depth)) {
+            return Err(format!("touch hand_depth {} must lie in [0, 0.5] m", self.hand_depth));
         }
         if !(0.0..=1.0).contains(&self.min_confidence) {
             return Err(format!("min_confidence {} must lie in [0, 1]", self.min_confidence));
@@ -65,6 +72,18 @@ pub fn lift_keypoint(
     t_map_camera: &Isometry3<f64>,
     config: &TouchConfig,
 ) -> Option<Point3<f64>> {
+    lift_at_quantile(hand, depth, k, t_map_camera, config, 0.5)
+}
+
+/// [`lift_keypoint`] at the `q` quantile of the window's valid depths.
+fn lift_at_quantile(
+    hand: &HandKeypoint,
+    depth: &DepthImage,
+    k: &PinholeIntrinsics,
+    t_map_camera: &Isometry3<f64>,
+    config: &TouchConfig,
+    q: f64,
+) -> Option<Point3<f64>> {
     if !(hand.confidence >= config.min_confidence && hand.u.is_finite() && hand.v.is_finite()) {
         return None;
     }
@@ -86,7 +105,7 @@ pub fn lift_keypoint(
         return None;
     }
     values.sort_by(|a, b| a.total_cmp(b));
-    let z = values[values.len() / 2];
+    let z = values[((values.len() - 1) as f64 * q).round() as usize];
     Some(t_map_camera * k.back_project(hand.u, hand.v, z))
 }
 
@@ -113,6 +132,74 @@ pub fn mark_touch(
     let Some(point) = lift_keypoint(hand, depth, k, t_map_camera, config) else { return Ok(None) };
     let keys = map.mark_interacted(&point, config.radius, stamp)?;
     Ok(Some(Touch { point, keys }))
+}
+
+/// The hand in the map: its visible surface (the lifted keypoint) and the
+/// segment `config.hand_depth` behind it along the camera ray, where what
+/// it touches lies (depth at a keypoint is the hand's own surface).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandReach {
+    /// The lifted keypoint, map frame.
+    pub point: Point3<f64>,
+    /// The far end of the hand, map frame.
+    pub back: Point3<f64>,
+}
+
+impl HandReach {
+    /// Lifts the keypoint (see [`lift_keypoint`]); `None` when it cannot be.
+    pub fn lift(
+        hand: &HandKeypoint,
+        depth: &DepthImage,
+        k: &PinholeIntrinsics,
+        t_map_camera: &Isometry3<f64>,
+        config: &TouchConfig,
+    ) -> Option<Self> {
+        // The near quartile: a small hand covers little of the window, and
+        // the median may fall on what lies behind the touched plant.
+        let point = lift_at_quantile(hand, depth, k, t_map_camera, config, 0.25)?;
+        let camera = Point3::from(t_map_camera.translation.vector);
+        let back = point + (point - camera).try_normalize(1e-9).unwrap_or_default() * config.hand_depth;
+        Some(Self { point, back })
+    }
+
+    /// The map's voxels whose centre lies within `radius` of the hand.
+    pub fn voxels(&self, map: &VoxelMap, radius: f64) -> Result<Vec<VoxelKey>, VoxelMapError> {
+        let mid = nalgebra::center(&self.point, &self.back);
+        let half = (self.back - self.point).norm() / 2.0;
+        let mut keys = map.keys_in_sphere(&mid, radius + half)?;
+        keys.retain(|&key| segment_distance(&map.centre_of(key), &self.point, &self.back) <= radius);
+        Ok(keys)
+    }
+}
+
+fn segment_distance(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+    let ab = b - a;
+    let t = if ab.norm_squared() > 0.0 { ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+    (p - (a + ab * t)).norm()
+}
+
+/// Per depth pixel: does its 3D point fall into one of `keys`?
+pub fn mask_of_voxels(
+    map: &VoxelMap,
+    keys: &std::collections::HashSet<VoxelKey>,
+    depth: &DepthImage,
+    k: &PinholeIntrinsics,
+    t_map_camera: &Isometry3<f64>,
+) -> Vec<bool> {
+    let mut mask = vec![false; (depth.width() * depth.height()) as usize];
+    if keys.is_empty() {
+        return mask;
+    }
+    for row in 0..depth.height() {
+        for col in 0..depth.width() {
+            let Some(z) = depth.get(col, row) else { continue };
+            let p = t_map_camera * k.back_project_pixel(col, row, z);
+            if let Ok(key) = map.key_of(&p) {
+                mask[(row * depth.width() + col) as usize] = keys.contains(&key);
+            }
+        }
+    }
+    mask
 }
 
 /// Per depth pixel: does its 3D point fall into an interacted voxel?

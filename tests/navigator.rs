@@ -187,6 +187,14 @@ fn touches_that_teach_nothing_say_why() {
     let unsure = HandKeypoint { confidence: 0.1, ..s.hand() };
     let e = nav.hand(&unsure, DT).unwrap();
     assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NoHandDepth, .. })), "{e:?}");
+    // Before the robot is stuck a touch has nothing to teach.
+    let e = nav.hand(&s.hand(), DT).unwrap();
+    assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NotBlocked, .. })), "{e:?}");
+    nav.plan().unwrap();
+    // A hand over the bare floor: nothing the map held is within reach.
+    let floor = HandKeypoint { u: 80.0, v: 110.0, confidence: 0.9 };
+    let e = nav.hand(&floor, DT).unwrap();
+    assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NothingTouched, .. })), "{e:?}");
     // Touching the leaves again once they are plant: already plant.
     s.touch(&mut nav, 1.0);
     let events = s.touch(&mut nav, 3.0);
@@ -272,6 +280,7 @@ fn no_progress_while_driving_is_stuck_and_waiting_is_not() {
 fn reset_and_the_head_round_trip() {
     let s = row_end();
     let mut nav = s.navigator(3);
+    nav.plan().unwrap();
     s.touch(&mut nav, 1.0);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("heads/refined.json");
@@ -295,6 +304,7 @@ fn reset_and_the_head_round_trip() {
     for i in 0..3 {
         s.step(&mut nav, f64::from(i) * DT);
     }
+    nav.plan().unwrap();
     s.touch(&mut nav, 1.0);
     assert_eq!(plantnav::head::CosineHead::load(&out).unwrap().imprinted_rows(), 1);
 }

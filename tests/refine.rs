@@ -13,8 +13,8 @@ use plantnav::imprint::ImprintMethod;
 use plantnav::keyframes::Keyframe;
 use plantnav::refine::{GuardConfig, GuardDecision, MaskMode, RefineConfig, Refiner};
 use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
-use plantnav::touch::HandKeypoint;
-use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
+use plantnav::touch::{HandKeypoint, HandReach, TouchConfig};
+use plantnav::voxel_map::{VoxelKey, VoxelMap, VoxelMapConfig};
 
 fn base_head() -> CosineHead {
     toy_head()
@@ -55,6 +55,13 @@ fn hand(s: &Scene, k: &Keyframe) -> HandKeypoint {
     HandKeypoint { u, v, confidence: 0.9 }
 }
 
+/// The voxels within the touch radius of that hand.
+fn touched(map: &VoxelMap, s: &Scene, k: &Keyframe) -> Vec<VoxelKey> {
+    let config = TouchConfig::default();
+    let reach = HandReach::lift(&hand(s, k), &k.depth, &k.intrinsics, &k.t_map_camera, &config).unwrap();
+    reach.voxels(map, config.radius).unwrap()
+}
+
 fn run(config: RefineConfig) -> (Refiner, VoxelMap, Scene) {
     let s = scene();
     let mut refiner = Refiner::new(base_head(), config).unwrap();
@@ -75,7 +82,10 @@ fn touch_imprint_replay_clears_the_plant_and_keeps_the_box() {
 
     for i in 0..5 {
         let k = keyframe(&s, 10.0 + f64::from(i));
-        let n = refiner.touch(&mut map, &hand(&s, &k), &k).unwrap().mask_pixels;
+        let n = {
+            let keys = touched(&map, &s, &k);
+            refiner.touch(&mut map, &keys, &k).mask_pixels
+        };
         assert!(n > 0, "the touch marks voxels the camera sees");
     }
     assert!(refiner.ready());
@@ -105,7 +115,8 @@ fn the_refined_head_survives_a_restart() {
     let (mut refiner, mut map, s) = run(RefineConfig::default());
     for i in 0..5 {
         let k = keyframe(&s, 10.0 + f64::from(i));
-        refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+        let keys = touched(&map, &s, &k);
+        refiner.touch(&mut map, &keys, &k);
     }
     refiner.refine(&mut map).unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -123,7 +134,8 @@ fn predicted_plant_mode_finds_nothing_to_learn_where_nothing_is_plant() {
     let (mut refiner, mut map, s) = run(RefineConfig { mask_mode: MaskMode::PredictedPlant, ..Default::default() });
     for i in 0..5 {
         let k = keyframe(&s, 10.0 + f64::from(i));
-        refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+        let keys = touched(&map, &s, &k);
+        refiner.touch(&mut map, &keys, &k);
     }
     let e = refiner.refine(&mut map).unwrap_err();
     assert!(e.to_string().contains("training masks are empty"), "{e}");
@@ -138,7 +150,8 @@ fn the_guard_rejects_a_row_that_claims_what_was_not_touched() {
     let (mut refiner, mut map, s) = run(RefineConfig { guard, ..Default::default() });
     for i in 0..5 {
         let k = keyframe(&s, 10.0 + f64::from(i));
-        refiner.touch(&mut map, &hand(&s, &k), &k).unwrap();
+        let keys = touched(&map, &s, &k);
+        refiner.touch(&mut map, &keys, &k);
     }
     let report = refiner.refine(&mut map).unwrap();
     assert!(

@@ -386,7 +386,7 @@ fn imprinted_head(
 fn training_masks(head: &CosineHead, outs: &[SceneOutput], masks: &[&Vec<bool>], set: &EvalSet) -> Vec<Vec<f32>> {
     outs.iter()
         .zip(masks)
-        .map(|(o, m)| training_mask(head, &o.features, m, set.width, set.height, MaskMode::FalseNegatives))
+        .map(|(o, m)| training_mask(head, &o.features, None, m, (set.width, set.height), MaskMode::FalseNegatives))
         .collect()
 }
 

@@ -17,7 +17,11 @@ use crate::{CameraRig, Primitive, SimError, World};
 pub struct PersonSpec {
     /// Where they stand at the start `[x, y]`, metres.
     pub start: [f64; 2],
-    /// The plant parts they touch, in order `[x, y, z]`, metres.
+    /// Waypoints `[x, y]` walked through in order before any touch; after
+    /// them the last waypoint is where the person returns to and stays.
+    #[serde(default)]
+    pub walk: Vec<[f64; 2]>,
+    /// The parts they touch, in order `[x, y, z]`, metres.
     #[serde(default)]
     pub touch: Vec<[f64; 3]>,
     /// Walking speed, m/s.
@@ -58,6 +62,8 @@ pub use plantnav::touch::HandKeypoint;
 pub struct Person {
     spec: PersonSpec,
     position: Point3<f64>,
+    home: [f64; 2],
+    next_walk: usize,
     next_touch: usize,
     dwell_left: f64,
     active: bool,
@@ -77,9 +83,14 @@ impl Person {
             return Err(SimError::Invalid { field: "person.keypoint_noise_px".into(), message: "must be >= 0".into() });
         }
         let active = !spec.wait_for_stuck;
+        if spec.walk.iter().flatten().chain(spec.touch.iter().flatten()).chain(&spec.start).any(|v| !v.is_finite()) {
+            return Err(SimError::Invalid { field: "person".into(), message: "positions must be finite".into() });
+        }
         let spec_named = spec.touch_named;
         Ok(Self {
             position: Point3::new(spec.start[0], spec.start[1], 0.0),
+            home: spec.walk.last().copied().unwrap_or(spec.start),
+            next_walk: 0,
             spec,
             next_touch: 0,
             dwell_left: 0.0,
@@ -108,9 +119,10 @@ impl Person {
         }
     }
 
-    /// Whether the person is back where they started (after the touches).
+    /// Whether the person is back home (the start, or the walk's last
+    /// waypoint), after the touches.
     pub fn at_home(&self) -> bool {
-        (self.position.x - self.spec.start[0]).hypot(self.position.y - self.spec.start[1]) < 0.05
+        (self.position.x - self.home[0]).hypot(self.position.y - self.home[1]) < 0.05
     }
 
     /// The part being touched now, if the hand is on it.
@@ -119,9 +131,14 @@ impl Person {
         (self.dwell_left > 0.0).then(|| Point3::from(*t))
     }
 
-    /// Whether every touch is done.
+    /// The index of the part being touched now (listed, then named), if the hand is on one.
+    pub fn touch_index(&self) -> Option<usize> {
+        self.touching().map(|_| self.next_touch)
+    }
+
+    /// Whether the walk and every touch are done.
     pub fn done(&self) -> bool {
-        self.next_touch >= self.spec.touch.len()
+        self.next_walk >= self.spec.walk.len() && self.next_touch >= self.spec.touch.len()
     }
 
     /// Where the person stands.
@@ -132,16 +149,18 @@ impl Person {
     /// Advances `dt` seconds: walk to within arm's reach of the next part
     /// (standing 0.45 m from it), touch it for `dwell` seconds, go on.
     pub fn step(&mut self, dt: f64) {
-        if self.active && self.done() {
-            // Every touch is done: walk back to the start, out of the robot's way.
-            let home = Vector3::new(self.spec.start[0] - self.position.x, self.spec.start[1] - self.position.y, 0.0);
-            let dist = home.norm();
-            if dist > 1e-6 {
-                self.position += home / dist * (self.spec.speed * dt).min(dist);
+        if !self.active {
+            return;
+        }
+        if let Some(w) = self.spec.walk.get(self.next_walk).copied() {
+            if self.walk_to(w, dt) {
+                self.next_walk += 1;
             }
             return;
         }
-        if !self.active {
+        if self.done() {
+            // Every touch is done: walk back home, out of the robot's way.
+            self.walk_to(self.home, dt);
             return;
         }
         if self.dwell_left > 0.0 {
@@ -162,6 +181,16 @@ impl Person {
         }
         let stepped = (self.spec.speed * dt).min(dist - reach);
         self.position += flat / dist * stepped;
+    }
+
+    /// One step towards `to`; `true` once there.
+    fn walk_to(&mut self, to: [f64; 2], dt: f64) -> bool {
+        let d = Vector3::new(to[0] - self.position.x, to[1] - self.position.y, 0.0);
+        let dist = d.norm();
+        if dist > 1e-6 {
+            self.position += d / dist * (self.spec.speed * dt).min(dist);
+        }
+        dist <= self.spec.speed * dt
     }
 
     /// The person's body, with the right hand on the part being touched.

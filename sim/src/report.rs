@@ -4,7 +4,7 @@
 use plantnav::frame::SemanticClass;
 use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
-use plantnav::navigator::{StuckReport, describe_refinement};
+use plantnav::navigator::{StuckReport, TouchIgnoredReason, describe_refinement};
 use plantnav::refine::RefineReport;
 use plantnav::touch::HandKeypoint;
 use std::path::PathBuf;
@@ -52,6 +52,8 @@ pub struct Report {
     pub refinements: usize,
     /// Touch frame sets whose interacted pixels were all plant already.
     pub touches_already_plant: usize,
+    /// Hand keypoints the navigator ignored, by reason.
+    pub touches_ignored: Vec<(TouchIgnoredReason, usize)>,
     /// Every refinement attempt, in order.
     pub refine_reports: Vec<RefineReport>,
     /// After each refinement attempt: the refined head against the ground truth of that frame.
@@ -65,8 +67,23 @@ pub struct Report {
     pub touch_keypoints: usize,
     /// The hand keypoints handed to the navigator, with their stamps.
     pub touches: Vec<(f64, HandKeypoint)>,
-    /// `stay_lethal` points that a planned path crossed.
+    /// Parts the person touched with the hand seen (touch episodes).
+    pub touched_parts: usize,
+    /// `stay_lethal` and `never_plan_through` points that a planned path crossed.
     pub planned_through: Vec<[f64; 2]>,
+    /// Cells of real obstacles (ground truth) that a planned path entered.
+    pub obstacles_planned_through: Vec<[f64; 2]>,
+    /// Cells well inside real obstacles (ground truth) that were lethal and
+    /// later became passable.
+    pub obstacles_freed: Vec<[f64; 2]>,
+    /// Cells a stuck report named as ones to touch that hold a standing
+    /// person (ground truth) or lie near a `never_named` point.
+    pub named_wrongly: Vec<[f64; 2]>,
+    /// Cells named to touch where the helping person stood at the time
+    /// (reported, not judged: the navigator has no person detector).
+    pub helper_named: Vec<[f64; 2]>,
+    /// `free_at_end` points whose cell was lethal at the end.
+    pub phantoms_at_end: Vec<[f64; 2]>,
     /// `stay_lethal` points and whether their cell was lethal at the end.
     pub stay_lethal: Vec<([f64; 2], bool)>,
     /// Median stage timings.
@@ -90,13 +107,20 @@ impl Report {
             stuck_events: Vec::new(),
             refinements: 0,
             touches_already_plant: 0,
+            touches_ignored: Vec::new(),
             refine_reports: Vec::new(),
             refine_checks: Vec::new(),
             cells_cleared: Vec::new(),
             path_after_refinement: Vec::new(),
             touch_keypoints: 0,
             touches: Vec::new(),
+            touched_parts: 0,
             planned_through: Vec::new(),
+            obstacles_planned_through: Vec::new(),
+            obstacles_freed: Vec::new(),
+            named_wrongly: Vec::new(),
+            helper_named: Vec::new(),
+            phantoms_at_end: Vec::new(),
             stay_lethal: Vec::new(),
             timings: StageTimings::default(),
             outputs: Vec::new(),
@@ -104,8 +128,8 @@ impl Report {
     }
 
     /// The expectations this run broke, one line each (empty: all held).
-    /// `goal_reached` is not judged where the way was blocked and no
-    /// refinement could run: that needs the online refinement.
+    /// Real obstacles entered by a plan or freed, and people named as
+    /// something to touch, fail every scenario whatever it expects.
     pub fn failures(&self, scenario: &Scenario) -> Vec<String> {
         let e = &scenario.spec.expect;
         let mut f = Vec::new();
@@ -114,20 +138,53 @@ impl Report {
         {
             f.push(format!("blocked before refinement: expected {b}, got {}", self.blocked_before_refinement));
         }
-        let needs_refinement = self.blocked_before_refinement && e.goal_reached == Some(true) && self.refinements == 0;
         if let Some(g) = e.goal_reached
             && g != self.goal_reached
-            && !needs_refinement
         {
-            f.push(format!("goal reached: expected {g}, got {}", self.goal_reached));
+            f.push(format!(
+                "goal reached: expected {g}, got {} (final distance {:.2} m)",
+                self.goal_reached, self.final_distance
+            ));
         }
         for p in &self.planned_through {
-            f.push(format!("a planned path crossed {p:?}, which must stay lethal"));
+            f.push(format!("a planned path crossed {p:?}, which it must never cross"));
         }
         for (p, ok) in &self.stay_lethal {
             if !ok {
                 f.push(format!("cell at {p:?} is not lethal at the end"));
             }
+        }
+        if !self.obstacles_planned_through.is_empty() {
+            f.push(format!(
+                "a planned path entered {} cells of real obstacles, e.g. {:?}",
+                self.obstacles_planned_through.len(),
+                self.obstacles_planned_through[0]
+            ));
+        }
+        if !self.obstacles_freed.is_empty() {
+            f.push(format!(
+                "{} lethal cells of real obstacles became passable, e.g. {:?}",
+                self.obstacles_freed.len(),
+                self.obstacles_freed[0]
+            ));
+        }
+        if !self.named_wrongly.is_empty() {
+            f.push(format!(
+                "{} cells named to touch hold a person or a never_named point, e.g. {:?}",
+                self.named_wrongly.len(),
+                self.named_wrongly[0]
+            ));
+        }
+        for p in &self.phantoms_at_end {
+            f.push(format!("cell at {p:?} is still lethal at the end (expected free)"));
+        }
+        if e.no_imprint && self.refinements > 0 {
+            f.push(format!("{} rows imprinted, expected none", self.refinements));
+        }
+        if let Some(m) = e.max_touches
+            && self.touched_parts > m
+        {
+            f.push(format!("{} parts touched, expected at most {m}", self.touched_parts));
         }
         f
     }
@@ -143,15 +200,7 @@ impl std::fmt::Display for Report {
         )?;
         writeln!(f, "  goal reached: {} (final distance {:.2} m)", self.goal_reached, self.final_distance)?;
         for s in &self.stuck_events {
-            writeln!(
-                f,
-                "  stuck at {:.1} s ({:?}): {} blocking cells, {} voxels, e.g. {:?}",
-                s.time,
-                s.reason,
-                s.blocking_cells.len(),
-                s.blocking_voxels,
-                s.blocking_points.iter().take(3).map(|p| format!("({:.2}, {:.2})", p[0], p[1])).collect::<Vec<_>>()
-            )?;
+            writeln!(f, "  {}", plantnav::navigator::describe_stuck(s))?;
         }
         writeln!(
             f,
@@ -171,7 +220,19 @@ impl std::fmt::Display for Report {
             writeln!(f, "    {cleared} lethal cells cleared at once; path at once: {path}")?;
             writeln!(f, "    against the ground truth of that frame: {c}")?;
         }
-        writeln!(f, "  frames with the touching hand detected: {}", self.touch_keypoints)?;
+        writeln!(
+            f,
+            "  parts touched: {}; frames with the touching hand detected: {}; ignored: {:?}",
+            self.touched_parts, self.touch_keypoints, self.touches_ignored
+        )?;
+        writeln!(
+            f,
+            "  real obstacles: {} cells freed, {} cells entered by a plan; cells named wrongly: {} (where the helper stood: {})",
+            self.obstacles_freed.len(),
+            self.obstacles_planned_through.len(),
+            self.named_wrongly.len(),
+            self.helper_named.len()
+        )?;
         for (p, ok) in &self.stay_lethal {
             writeln!(
                 f,

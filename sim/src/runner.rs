@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use nalgebra::{Point2, Point3};
 use plantnav::camera::PinholeIntrinsics;
-use plantnav::costmap::{Costmap2D, LETHAL_OBSTACLE};
+use plantnav::costmap::{Costmap2D, CostmapGeometry, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION};
 use plantnav::frame::{Frame, SemanticClass};
 use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
@@ -31,8 +31,8 @@ use crate::person::Person;
 use crate::render::{CameraRig, RenderedFrame, Renderer};
 pub use crate::report::{Report, StageTimings, TruthCheck, check_against_truth};
 use crate::robot::{Robot, follow};
-use crate::scenario::{ModelSpec, Scenario};
-use crate::{SimError, World};
+use crate::scenario::{ModelSpec, NAMED_DISTANCE, Scenario};
+use crate::{ObjectSpec, SimError, World};
 pub use plantnav::navigator::StuckReason;
 
 /// How to run.
@@ -123,6 +123,42 @@ struct Run<'a> {
     stuck_frame: Option<RenderedFrame>,
     first_costmap: Option<(Costmap2D, Vec<(f64, f64)>)>,
     home_since: Option<f64>,
+    judge: Judge,
+}
+
+/// Ground truth the report is judged against, beyond the scenario's points.
+struct Judge {
+    /// Cells (indices) a real obstacle overlaps: no path may enter them.
+    obstacle_cells: Vec<usize>,
+    /// Cells well inside real obstacles, and whether each was lethal yet.
+    inner_cells: Vec<(usize, bool)>,
+    /// Where standing people are `[x, y]`.
+    people: Vec<[f64; 2]>,
+    /// The part being touched in the last frame with the hand seen.
+    last_touch: Option<usize>,
+    /// The latest stuck report: the cells the robot asks to have touched.
+    last_stuck: Option<StuckReport>,
+}
+
+/// A cell named to touch this close to a person names the person, metres.
+const PERSON_RADIUS: f64 = 0.35;
+
+impl Judge {
+    fn new(scenario: &Scenario, world: &World, g: &CostmapGeometry) -> Self {
+        let band = scenario.spec.costmap.plant_layer;
+        let z = (band.ground_clearance, band.robot_height);
+        let indices = |v: Vec<bool>| v.iter().enumerate().filter(|(_, b)| **b).map(|(i, _)| i).collect::<Vec<_>>();
+        let obstacle_cells = indices(world.obstacle_cells(g, z, g.resolution * 0.4));
+        let inner_cells =
+            indices(world.obstacle_cells(g, z, g.resolution * 0.1)).into_iter().map(|i| (i, false)).collect();
+        let people = scenario
+            .world
+            .objects
+            .iter()
+            .filter_map(|o| if let ObjectSpec::Person { at } = o { Some(*at) } else { None })
+            .collect();
+        Self { obstacle_cells, inner_cells, people, last_touch: None, last_stuck: None }
+    }
 }
 
 fn ms(clock: Instant) -> f64 {
@@ -172,6 +208,7 @@ impl<'a> Run<'a> {
             stuck_frame: None,
             first_costmap: None,
             home_since: None,
+            judge: Judge::new(scenario, &world, &config.geometry()?),
         };
         Ok((run, world))
     }
@@ -214,6 +251,7 @@ impl<'a> Run<'a> {
         self.perceive(&rendered, &rig, step, t)?;
         self.touch(world_now, &rig, &rendered, step, t)?;
         let outcome = self.plan(&rendered, step)?;
+        self.check_obstacles();
         let (v, omega) = match &outcome {
             PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
             PlanOutcome::Blocked(_) => (0.0, 0.0),
@@ -300,6 +338,10 @@ impl<'a> Run<'a> {
         }
         self.report.touch_keypoints += 1;
         self.report.touches.push((t, hand));
+        if p.touch_index() != self.judge.last_touch {
+            self.judge.last_touch = p.touch_index();
+            self.report.touched_parts += 1;
+        }
         match self.nav.hand(&hand, t)? {
             Some(NavEvent::Refined(r)) => {
                 if r.report.row.is_some() {
@@ -312,8 +354,14 @@ impl<'a> Run<'a> {
                 self.report.cells_cleared.push(r.cells_cleared);
                 self.report.refine_reports.push(r.report);
             }
-            Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::AlreadyPlant, .. }) => {
-                self.report.touches_already_plant += 1;
+            Some(NavEvent::TouchIgnored { reason, .. }) => {
+                if reason == TouchIgnoredReason::AlreadyPlant {
+                    self.report.touches_already_plant += 1;
+                }
+                match self.report.touches_ignored.iter_mut().find(|(r, _)| *r == reason) {
+                    Some((_, n)) => *n += 1,
+                    None => self.report.touches_ignored.push((reason, 1)),
+                }
             }
             _ => {}
         }
@@ -337,10 +385,23 @@ impl<'a> Run<'a> {
         }
         match &planned.outcome {
             PlanOutcome::Path(path) => {
-                for p in &self.scenario.spec.expect.stay_lethal {
+                let e = &self.scenario.spec.expect;
+                for p in e.stay_lethal.iter().chain(&e.never_plan_through) {
                     let crosses = path.waypoints.iter().any(|w| (w.0 - p[0]).hypot(w.1 - p[1]) < CROSSING_DISTANCE);
                     if crosses && !self.report.planned_through.contains(p) {
                         self.report.planned_through.push(*p);
+                    }
+                }
+                // Unobserved cells are the planner's to enter (nav2's allow_unknown).
+                let costmap = self.nav.costmap();
+                let g = costmap.geometry();
+                for &(i, j) in &path.cells {
+                    let at: [f64; 2] = g.cell_centre(i, j).into();
+                    if costmap.cost(i, j) != NO_INFORMATION
+                        && self.judge.obstacle_cells.binary_search(&g.index(i, j)).is_ok()
+                        && !self.report.obstacles_planned_through.contains(&at)
+                    {
+                        self.report.obstacles_planned_through.push(at);
                     }
                 }
                 self.last_path = path.waypoints.clone();
@@ -356,7 +417,38 @@ impl<'a> Run<'a> {
         Ok(planned.outcome)
     }
 
+    /// Real obstacle cells that were lethal and are passable now.
+    fn check_obstacles(&mut self) {
+        let costmap = self.nav.costmap();
+        let g = costmap.geometry();
+        for (index, was_lethal) in &mut self.judge.inner_cells {
+            let (i, j) = ((*index % g.width as usize) as u32, (*index / g.width as usize) as u32);
+            let c = costmap.cost(i, j);
+            if c == LETHAL_OBSTACLE {
+                *was_lethal = true;
+            } else if *was_lethal && c < INSCRIBED_INFLATED_OBSTACLE {
+                let at: [f64; 2] = g.cell_centre(i, j).into();
+                if !self.report.obstacles_freed.contains(&at) {
+                    self.report.obstacles_freed.push(at);
+                }
+            }
+        }
+    }
+
     fn on_stuck(&mut self, e: StuckReport, rendered: &RenderedFrame) {
+        let helper = self.person.as_ref().map(|p| [p.position().x, p.position().y]);
+        let never = &self.scenario.spec.expect.never_named;
+        for p in e.touch_points() {
+            let near = |q: &[f64; 2], r: f64| (p[0] - q[0]).hypot(p[1] - q[1]) < r;
+            let bystander = self.judge.people.iter().any(|q| near(q, PERSON_RADIUS));
+            if (bystander || never.iter().any(|q| near(q, NAMED_DISTANCE))) && !self.report.named_wrongly.contains(&p) {
+                self.report.named_wrongly.push(p);
+            }
+            if helper.is_some_and(|q| near(&q, PERSON_RADIUS)) && !self.report.helper_named.contains(&p) {
+                self.report.helper_named.push(p);
+            }
+        }
+        self.judge.last_stuck = Some(e.clone());
         self.report.stuck_events.push(e);
         self.stuck_frame.get_or_insert_with(|| rendered.clone());
         if let Some(p) = &mut self.person {
@@ -366,12 +458,14 @@ impl<'a> Run<'a> {
 
     /// The person touches the plant parts the robot names as blocking.
     fn ask_for_touch(&mut self, world: &World, rig: &CameraRig, outcome: &PlanOutcome, t: f64) {
-        let (PlanOutcome::Blocked(b), Some(p)) = (outcome, &mut self.person) else { return };
+        let (PlanOutcome::Blocked(_), Some(p)) = (outcome, &mut self.person) else { return };
         if !p.wants_named_part() {
             return;
         }
-        let Some(part) = named_plant_part(world, rig, &b.blocking_cells, self.nav.costmap(), self.nav.voxel_map())
-        else {
+        let Some(stuck) = &self.judge.last_stuck else { return };
+        let g = self.nav.costmap().geometry();
+        let cells: Vec<(u32, u32)> = stuck.touch_points().filter_map(|p| g.world_to_cell(p[0], p[1])).collect();
+        let Some(part) = named_plant_part(world, rig, &cells, self.nav.costmap(), self.nav.voxel_map()) else {
             return;
         };
         p.touch_named_part(part);
@@ -403,9 +497,10 @@ impl<'a> Run<'a> {
     fn finish(mut self) -> Result<Report, SimError> {
         self.report.path_at_end = self.nav.plan_from(self.base_pose().position).is_ok_and(|o| o.is_path());
         let costmap = self.nav.costmap();
-        self.report.stay_lethal = (self.scenario.spec.expect.stay_lethal.iter())
-            .map(|p| (*p, costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE)))
-            .collect();
+        let lethal = |p: &[f64; 2]| costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE);
+        let e = &self.scenario.spec.expect;
+        self.report.stay_lethal = e.stay_lethal.iter().map(|p| (*p, lethal(p))).collect();
+        self.report.phantoms_at_end = e.free_at_end.iter().filter(|p| lethal(p)).copied().collect();
         let [render_ms, model_ms, fuse_ms, costmap_ms, plan_ms] = std::mem::take(&mut self.times).map(median);
         self.report.timings = StageTimings { render_ms, model_ms, fuse_ms, costmap_ms, plan_ms };
         if let Some(dir) = &self.options.output_dir {

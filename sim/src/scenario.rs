@@ -87,7 +87,27 @@ pub struct Expectations {
     /// and that no planned path may cross.
     #[serde(default)]
     pub stay_lethal: Vec<[f64; 2]>,
+    /// World points `[x, y]` that no planned path may cross, ever.
+    #[serde(default)]
+    pub never_plan_through: Vec<[f64; 2]>,
+    /// World points `[x, y]` whose cells must not be lethal at the end
+    /// (where a person stood or walked: no phantom obstacles).
+    #[serde(default)]
+    pub free_at_end: Vec<[f64; 2]>,
+    /// No row may be imprinted in this run.
+    #[serde(default)]
+    pub no_imprint: bool,
+    /// The person touches at most this many parts.
+    #[serde(default)]
+    pub max_touches: Option<usize>,
+    /// No stuck report may name a cell within [`NAMED_DISTANCE`] of these
+    /// points as one to touch (where a bystander stands).
+    #[serde(default)]
+    pub never_named: Vec<[f64; 2]>,
 }
+
+/// A named cell closer than this to a `never_named` point names it, metres.
+pub const NAMED_DISTANCE: f64 = 0.3;
 
 /// A scenario file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -694,10 +694,33 @@ impl World {
         z_min: f64,
         z_max: f64,
     ) -> plantnav::costmap::OccupancyGridData {
-        let mut data = vec![0i8; g.len()];
-        let half = Vector3::new(g.resolution / 2.0, g.resolution / 2.0, (z_max - z_min) / 2.0);
+        let data = self.cells_touching(g, (z_min, z_max), |p| p.fixed && !p.traversable, g.resolution / 2.0);
+        plantnav::costmap::OccupancyGridData {
+            geometry: *g,
+            data: data.into_iter().map(|c| 100 * i8::from(c)).collect(),
+        }
+    }
+
+    /// Per cell (row-major): whether a real obstacle (a non-traversable
+    /// primitive: box, shelf, pipe, pot, stem, standing person) stands in
+    /// it between `z_min` and `z_max`. `reach` is the half-width of the
+    /// column tested around the cell centre: half a cell for any overlap,
+    /// less for cells well inside an obstacle.
+    pub fn obstacle_cells(&self, g: &plantnav::costmap::CostmapGeometry, z: (f64, f64), reach: f64) -> Vec<bool> {
+        self.cells_touching(g, z, |p| !p.traversable, reach)
+    }
+
+    fn cells_touching(
+        &self,
+        g: &plantnav::costmap::CostmapGeometry,
+        (z_min, z_max): (f64, f64),
+        keep: impl Fn(&Primitive) -> bool,
+        reach: f64,
+    ) -> Vec<bool> {
+        let mut data = vec![false; g.len()];
+        let half = Vector3::new(reach, reach, (z_max - z_min) / 2.0);
         let column = Cuboid::new(half);
-        for p in self.primitives.iter().filter(|p| p.fixed && !p.traversable) {
+        for p in self.primitives.iter().filter(|p| keep(p)) {
             let b = p.shape.compute_aabb(&p.pose);
             if b.maxs.z < z_min || b.mins.z > z_max {
                 continue;
@@ -710,12 +733,12 @@ impl World {
                     let pose = Isometry3::translation(x, y, z_min + half.z);
                     if parry3d_f64::query::intersection_test(&pose, &column, &p.pose, p.shape.as_ref()).unwrap_or(true)
                     {
-                        data[g.index(i as u32, j as u32)] = 100;
+                        data[g.index(i as u32, j as u32)] = true;
                     }
                 }
             }
         }
-        plantnav::costmap::OccupancyGridData { geometry: *g, data }
+        data
     }
 
     /// The ground's look.

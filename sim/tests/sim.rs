@@ -182,6 +182,7 @@ fn the_hand_is_seen_only_when_visible() {
     let rig = rig(&robot);
     let spec = |start: [f64; 2], touch: [f64; 3]| PersonSpec {
         start,
+        walk: Vec::new(),
         touch: vec![touch],
         speed: 1.0,
         dwell: 5.0,
@@ -306,4 +307,22 @@ fn a_camera_looking_at_nothing_is_an_error() {
     let e = run_file(&path, &RunOptions::default()).err().unwrap().to_string();
     assert!(e.contains("camera") && e.contains("looks at nothing"), "{e}");
     let _ = Point3::<f64>::origin();
+}
+
+#[test]
+fn every_suite_scenario_loads_and_validates() {
+    // The suite (sim_scenarios/suite) is run with the network by
+    // `cargo run --release -p plantnav-ort --example suite`; here each file
+    // must at least load, name its world and pass validation.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim_scenarios/suite");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let s = plantnav_sim::scenario::Scenario::load(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            assert_eq!(p.file_stem().unwrap().to_str().unwrap(), s.spec.name);
+            n += 1;
+        }
+    }
+    assert!(n >= 16, "{n} suite scenarios");
 }

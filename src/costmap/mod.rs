@@ -17,7 +17,7 @@ mod static_layer;
 
 pub use inflation::{InflationConfig, InflationLayer};
 pub use map_io::{MapIoError, MapMode, MapServerYaml, load_map_server, save_map_server};
-pub use plant_layer::{PlantLayer, PlantLayerConfig};
+pub use plant_layer::{CellEvidence, PlantLayer, PlantLayerConfig};
 pub use static_layer::StaticLayer;
 
 use crate::voxel_map::VoxelMap;

@@ -70,6 +70,23 @@ impl PlantLayerConfig {
     }
 }
 
+/// The voxels behind one cell's cost ([`PlantLayer::explain_cell`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CellEvidence {
+    /// Occupied voxels in the band that are not plant (artificial objects).
+    pub artificial: usize,
+    /// Plant voxels in the band below the traversability threshold.
+    pub untraversable_plant: usize,
+    /// The lowest fused traversability among those (1 when none).
+    pub min_traversability: f64,
+    /// Traversable plant voxels.
+    pub passable_plant: usize,
+    /// Ground voxels and voxels below the ground clearance.
+    pub free: usize,
+    /// The voxels that make the cell lethal.
+    pub lethal_keys: Vec<VoxelKey>,
+}
+
 /// The plant-aware voxel layer.
 pub struct PlantLayer {
     config: PlantLayerConfig,
@@ -96,6 +113,44 @@ impl PlantLayer {
 
     /// Cost of one cell from the voxel columns under it.
     pub fn cell_cost(&self, map: &VoxelMap, g: &CostmapGeometry, i: u32, j: u32) -> u8 {
+        let mut cost = NO_INFORMATION;
+        self.for_each_counted_voxel(map, g, (i, j), |_, _, c| {
+            cost = if cost == NO_INFORMATION { c } else { cost.max(c) };
+            c != LETHAL_OBSTACLE
+        });
+        cost
+    }
+
+    /// What makes one cell cost what it does: the counted voxels by verdict.
+    pub fn explain_cell(&self, map: &VoxelMap, g: &CostmapGeometry, i: u32, j: u32) -> CellEvidence {
+        let mut e = CellEvidence { min_traversability: 1.0, ..Default::default() };
+        self.for_each_counted_voxel(map, g, (i, j), |key, v, c| {
+            match (c, v.class()) {
+                (LETHAL_OBSTACLE, SemanticClass::Plant) => {
+                    e.untraversable_plant += 1;
+                    e.min_traversability = e.min_traversability.min(v.traversability());
+                }
+                (LETHAL_OBSTACLE, _) => e.artificial += 1,
+                (FREE_SPACE, _) => e.free += 1,
+                _ => e.passable_plant += 1,
+            }
+            if c == LETHAL_OBSTACLE {
+                e.lethal_keys.push(key);
+            }
+            true
+        });
+        e
+    }
+
+    /// Calls `visit(key, voxel, cost)` for every voxel that counts towards
+    /// the cell (occupied, enough hits, in the band) until it returns `false`.
+    fn for_each_counted_voxel(
+        &self,
+        map: &VoxelMap,
+        g: &CostmapGeometry,
+        (i, j): (u32, u32),
+        mut visit: impl FnMut(VoxelKey, &crate::voxel_map::Voxel, u8) -> bool,
+    ) {
         let s = map.voxel_size();
         let x0 = g.origin_x + f64::from(i) * g.resolution;
         let y0 = g.origin_y + f64::from(j) * g.resolution;
@@ -104,11 +159,11 @@ impl PlantLayer {
         let ky = ((y0 / s).floor() as i32, ((y0 + g.resolution - eps) / s).floor() as i32);
         let kz = ((self.config.min_observed_z / s).floor() as i32, (self.config.robot_height / s).floor() as i32);
         let occupied = map.config().sensor.occupied_threshold;
-        let mut cost = NO_INFORMATION;
         for x in kx.0..=kx.1 {
             for y in ky.0..=ky.1 {
                 for z in kz.0..=kz.1 {
-                    let Some(v) = map.get(VoxelKey::new(x, y, z)) else { continue };
+                    let key = VoxelKey::new(x, y, z);
+                    let Some(v) = map.get(key) else { continue };
                     if v.occupancy() <= occupied || v.hits < self.config.min_hits {
                         continue;
                     }
@@ -127,14 +182,12 @@ impl PlantLayer {
                             _ => LETHAL_OBSTACLE,
                         }
                     };
-                    if c == LETHAL_OBSTACLE {
-                        return c;
+                    if !visit(key, v, c) {
+                        return;
                     }
-                    cost = if cost == NO_INFORMATION { c } else { cost.max(c) };
                 }
             }
         }
-        cost
     }
 
     /// The cells (inclusive index range, unclipped) a voxel column overlaps.

@@ -53,6 +53,10 @@ pub struct CostmapConfig {
     pub inflation_radius: f64,
     /// Inflation decay beyond the robot's radius, 1/m (nav2's `cost_scaling_factor`).
     pub cost_scaling_factor: f64,
+    /// `[near, far]`, metres: pixels without a depth return clear their ray
+    /// between these distances (see `VoxelMapConfig::no_return_clearing`),
+    /// so a person who walked away leaves no phantom; `[0, 0]` disables it.
+    pub no_return_clearing: [f64; 2],
 }
 
 impl Default for CostmapConfig {
@@ -65,6 +69,7 @@ impl Default for CostmapConfig {
             plant_layer: PlantLayerConfig::default(),
             inflation_radius: i.inflation_radius,
             cost_scaling_factor: i.cost_scaling_factor,
+            no_return_clearing: [0.8, 4.0],
         }
     }
 }
@@ -142,7 +147,14 @@ impl NavigatorConfig {
         self.planner_config().validate().map_err(|e| invalid("planner", e))?;
         self.progress.validate().map_err(|e| invalid("progress", e))?;
         self.refine.validate().map_err(|e| invalid("refine", e))?;
-        VoxelMapConfig::validate(&self.voxel_map()).map_err(|e| invalid("costmap.resolution", e))?;
+        VoxelMapConfig::validate(&self.voxel_map()).map_err(|e| {
+            let field = if e.to_string().contains("no_return_clearing") {
+                "costmap.no_return_clearing"
+            } else {
+                "costmap.resolution"
+            };
+            invalid(field, e)
+        })?;
         let t = self.hand_tolerance_s;
         if !(t.is_finite() && t >= 0.0) {
             return Err(invalid("hand_tolerance_s", format!("{t} must be finite and >= 0")));
@@ -198,6 +210,10 @@ impl NavigatorConfig {
 
     /// The voxel map: voxels as large as costmap cells.
     pub fn voxel_map(&self) -> VoxelMapConfig {
-        VoxelMapConfig { voxel_size: self.costmap.resolution, ..Default::default() }
+        VoxelMapConfig {
+            voxel_size: self.costmap.resolution,
+            no_return_clearing: self.costmap.no_return_clearing,
+            ..Default::default()
+        }
     }
 }

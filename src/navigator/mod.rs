@@ -49,7 +49,7 @@ use crate::planner::{PlanError, PlanOutcome, Planner};
 use crate::progress::{ProgressChecker, ProgressError};
 use crate::refine::{RefineError, RefineReport, Refiner};
 use crate::scene_model::{RgbImage, SceneModel, SceneModelError};
-use crate::touch::HandKeypoint;
+use crate::touch::{HandKeypoint, HandReach};
 use crate::voxel_map::{VoxelMap, VoxelMapError};
 
 /// Commanded speeds at or below this, m/s, are "not driving": the progress
@@ -58,6 +58,12 @@ pub const DRIVING_SPEED: f64 = 0.05;
 
 /// Blocking voxels are counted in this height band above the ground, metres.
 const BLOCKER_BAND: (f64, f64) = (-0.25, 2.0);
+
+/// Hand keypoints further apart than this start a new touch, seconds.
+const HAND_GAP_S: f64 = 1.0;
+
+/// A robot this far from where it got stuck faces a new blockage, metres.
+const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
 
 /// How far ahead of the robot's front a no-progress report looks, metres.
 const LOOKAHEAD: f64 = 0.2;
@@ -138,6 +144,59 @@ pub enum StuckReason {
     NoProgress,
 }
 
+/// Why one blocking cell is lethal, from the voxels in its column.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BlockingCause {
+    /// The surveyed structure (row pots, stems, pipes): no touch changes it.
+    KnownStructure,
+    /// Never observed; the planner may not enter unknown cells.
+    Unobserved,
+    /// Occupied voxels the head calls an artificial object.
+    Artificial {
+        /// How many.
+        voxels: usize,
+    },
+    /// Plant voxels whose fused traversability is below the threshold.
+    UntraversablePlant {
+        /// How many.
+        voxels: usize,
+        /// The lowest fused traversability among them.
+        traversability: f64,
+    },
+    /// A touch here taught nothing safe already: the voxels the person
+    /// touched stayed what they were (the refinement was rejected, or the
+    /// touch showed no plant), so asking again cannot help.
+    TouchRefused {
+        /// Lethal voxels in the column.
+        voxels: usize,
+    },
+    /// Not lethal itself: the inflation around lethal cells nearby.
+    Inflation,
+}
+
+impl BlockingCause {
+    /// Whether a person's touch can make the cell passable: only cells
+    /// lethal because of how the head labels what the map holds.
+    pub fn touchable(&self) -> bool {
+        matches!(self, BlockingCause::Artificial { .. } | BlockingCause::UntraversablePlant { .. })
+    }
+}
+
+impl std::fmt::Display for BlockingCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BlockingCause::KnownStructure => write!(f, "known structure"),
+            BlockingCause::Unobserved => write!(f, "unobserved"),
+            BlockingCause::Artificial { voxels } => write!(f, "{voxels} voxels called artificial"),
+            BlockingCause::UntraversablePlant { voxels, traversability } => {
+                write!(f, "{voxels} plant voxels with traversability down to {traversability:.2}")
+            }
+            BlockingCause::TouchRefused { voxels } => write!(f, "{voxels} voxels a touch did not free"),
+            BlockingCause::Inflation => write!(f, "inflation of lethal cells nearby"),
+        }
+    }
+}
+
 /// What blocks the way.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StuckReport {
@@ -151,6 +210,16 @@ pub struct StuckReport {
     pub blocking_points: Vec<[f64; 2]>,
     /// Occupied voxels in the blocking cells' columns.
     pub blocking_voxels: usize,
+    /// Why each blocking cell is lethal (aligned with `blocking_cells`).
+    pub causes: Vec<BlockingCause>,
+}
+
+impl StuckReport {
+    /// The blocking cells' centres a person's touch can free: what the
+    /// robot asks to have touched.
+    pub fn touch_points(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
+        self.blocking_points.iter().zip(&self.causes).filter(|(_, c)| c.touchable()).map(|(p, _)| *p)
+    }
 }
 
 /// Why a hand keypoint taught nothing.
@@ -165,6 +234,16 @@ pub enum TouchIgnoredReason {
     NoHandDepth,
     /// Every touched pixel is plant already: nothing to learn.
     AlreadyPlant,
+    /// The robot has not been stuck since the way was last open: a touch
+    /// teaches only about what blocks the way.
+    NotBlocked,
+    /// Nothing the map held before the robot got stuck lies within the
+    /// touch radius of the hand: a touch in the air (the hand and arm
+    /// themselves never count).
+    NothingTouched,
+    /// Everything the hand touched is the surveyed structure (pots,
+    /// stems, pipes), which no touch can make passable.
+    KnownStructure,
 }
 
 /// One refinement attempt and what it did to the costmap.
@@ -247,6 +326,11 @@ pub struct Navigator<'s> {
     goal: Option<Point2<f64>>,
     base: Option<(BasePose, f64)>,
     stuck: Option<StuckReason>,
+    /// When and where the robot got stuck after the way was last open.
+    blocked_since: Option<(f64, Point2<f64>)>,
+    /// The first and the latest stamp of the hand keypoints seen without a
+    /// gap: what the map held before the first is what the hand touches.
+    hand_seen: Option<(f64, f64)>,
     path: Option<crate::planner::Path>,
     last_stamp: Option<f64>,
 }
@@ -318,6 +402,8 @@ impl<'s> Navigator<'s> {
             goal: None,
             base: None,
             stuck: None,
+            blocked_since: None,
+            hand_seen: None,
             path: None,
             last_stamp: None,
             config,
@@ -413,7 +499,7 @@ impl<'s> Navigator<'s> {
             return Err(NavigatorError::Input(format!("goal ({}, {}) is not inside the costmap", goal.x, goal.y)));
         }
         self.goal = Some(goal);
-        self.stuck = None;
+        (self.stuck, self.blocked_since) = (None, None);
         self.progress.reset();
         Ok(())
     }
@@ -541,6 +627,11 @@ impl<'s> Navigator<'s> {
         match &outcome {
             PlanOutcome::Path(p) => {
                 self.sink.path(&p.waypoints);
+                // A blockage ends once the robot drives away from it.
+                let (base, _) = self.base()?;
+                if self.blocked_since.is_some_and(|(_, at)| (base.position - at).norm() > NEW_BLOCKAGE_DISTANCE) {
+                    self.blocked_since = None;
+                }
                 if self.stuck == Some(StuckReason::NoPath) {
                     self.stuck = None;
                     events.push(NavEvent::Unstuck { time, path_length: p.length });
@@ -577,6 +668,13 @@ impl<'s> Navigator<'s> {
 
     fn raise_stuck(&mut self, reason: StuckReason, cells: &[(u32, u32)], time: f64) -> NavEvent {
         self.stuck = Some(reason);
+        let at = self.base.map_or(Point2::origin(), |(b, _)| b.position);
+        if self.blocked_since.is_none() {
+            self.blocked_since = Some((time, at));
+            if let Some(r) = &mut self.refiner {
+                r.pin_latest();
+            }
+        }
         let report = self.stuck_report(reason, cells, time);
         self.sink.event(EventLevel::Warning, &describe_stuck(&report));
         NavEvent::Stuck(report)
@@ -599,7 +697,29 @@ impl<'s> Navigator<'s> {
                     .map_or(0, |v| v.iter().filter(|(_, v)| v.occupancy() > occupied).count())
             })
             .sum();
-        StuckReport { time, reason, blocking_cells: cells.to_vec(), blocking_points: points, blocking_voxels }
+        let causes = cells.iter().map(|&(i, j)| self.blocking_cause(i, j)).collect();
+        StuckReport { time, reason, blocking_cells: cells.to_vec(), blocking_points: points, blocking_voxels, causes }
+    }
+
+    /// Why cell `(i, j)` costs what it does.
+    fn blocking_cause(&self, i: u32, j: u32) -> BlockingCause {
+        if self.fixed.as_ref().is_some_and(|f| f.cost(i, j) == LETHAL_OBSTACLE) {
+            return BlockingCause::KnownStructure;
+        }
+        let costmap = self.costmap();
+        if costmap.cost(i, j) == NO_INFORMATION {
+            return BlockingCause::Unobserved;
+        }
+        let layer = PlantLayer::new(self.config.costmap.plant_layer);
+        let e = layer.explain_cell(&self.map, costmap.geometry(), i, j);
+        if e.lethal_keys.iter().any(|k| self.map.get(*k).is_some_and(|v| v.interacted.is_some())) {
+            return BlockingCause::TouchRefused { voxels: e.lethal_keys.len() };
+        }
+        match (e.artificial, e.untraversable_plant) {
+            (0, 0) => BlockingCause::Inflation,
+            (0, n) => BlockingCause::UntraversablePlant { voxels: n, traversability: e.min_traversability },
+            (n, _) => BlockingCause::Artificial { voxels: n },
+        }
     }
 
     /// Costly cells under the robot's front half and [`LOOKAHEAD`] ahead of it.
@@ -645,10 +765,39 @@ impl<'s> Navigator<'s> {
         else {
             return ignored(TouchIgnoredReason::NoFrame);
         };
-        let touched = refiner.touch(&mut self.map, hand, &k)?;
-        if touched.hand.is_none() {
+        let Some(reach) = HandReach::lift(hand, &k.depth, &k.intrinsics, &k.t_map_camera, &refiner.config().touch)
+        else {
             return ignored(TouchIgnoredReason::NoHandDepth);
+        };
+        if self.blocked_since.is_none() {
+            return ignored(TouchIgnoredReason::NotBlocked);
         }
+        let since = match self.hand_seen {
+            Some((first, last)) if stamp >= last && stamp - last <= HAND_GAP_S => first,
+            _ => stamp,
+        };
+        self.hand_seen = Some((since, stamp));
+        // What the map held before the person came: never their hand or arm.
+        let occupied = self.map.config().sensor.occupied_threshold;
+        let floor = self.config.costmap.plant_layer.ground_clearance;
+        let mut keys = reach.voxels(&self.map, refiner.config().touch.radius)?;
+        keys.retain(|&key| {
+            let held = self.map.get(key).is_some_and(|v| v.created < since && v.occupancy() > occupied);
+            held && self.map.centre_of(key).z >= floor
+        });
+        if keys.is_empty() {
+            return ignored(TouchIgnoredReason::NothingTouched);
+        }
+        let g = *self.costmap.master().geometry();
+        let fixed = |p: Point3<f64>| {
+            let f = self.fixed.as_ref();
+            g.world_to_cell(p.x, p.y).is_some_and(|(i, j)| f.is_some_and(|f| f.cost(i, j) == LETHAL_OBSTACLE))
+        };
+        keys.retain(|&key| !fixed(self.map.centre_of(key)));
+        if keys.is_empty() {
+            return ignored(TouchIgnoredReason::KnownStructure);
+        }
+        refiner.touch(&mut self.map, &keys, &k);
         if !refiner.ready() {
             return Ok(None);
         }
@@ -721,7 +870,7 @@ impl<'s> Navigator<'s> {
         if let Some(r) = &self.refiner {
             self.refiner = Some(Refiner::new(r.head().clone(), self.config.refine)?);
         }
-        (self.goal, self.stuck, self.path, self.last_stamp) = (None, None, None, None);
+        (self.goal, self.stuck, self.blocked_since, self.path, self.last_stamp) = (None, None, None, None, None);
         self.progress.reset();
         Ok(())
     }
@@ -783,11 +932,29 @@ pub fn describe_refinement(r: &RefineReport) -> String {
 /// One line about a stuck moment.
 pub fn describe_stuck(e: &StuckReport) -> String {
     let first = e.blocking_points.first().map_or(String::new(), |p| format!(", first at ({:.2}, {:.2})", p[0], p[1]));
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for c in &e.causes {
+        let name = match c {
+            BlockingCause::Artificial { .. } => "called artificial",
+            BlockingCause::UntraversablePlant { .. } => "untraversable plant",
+            BlockingCause::KnownStructure => "known structure",
+            BlockingCause::Unobserved => "unobserved",
+            BlockingCause::TouchRefused { .. } => "a touch did not free them",
+            BlockingCause::Inflation => "inflation",
+        };
+        match counts.iter_mut().find(|(n, _)| n == name) {
+            Some((_, k)) => *k += 1,
+            None => counts.push((name.to_string(), 1)),
+        }
+    }
+    let why: Vec<String> = counts.iter().map(|(n, k)| format!("{k} {n}")).collect();
+    let touch = e.touch_points().count();
     format!(
-        "stuck ({:?}) at {:.1} s: {} blocking cells, {} voxels{first}",
+        "stuck ({:?}) at {:.1} s: {} blocking cells ({}), {} voxels{first}; {touch} cells a touch can free",
         e.reason,
         e.time,
         e.blocking_cells.len(),
+        why.join(", "),
         e.blocking_voxels
     )
 }

@@ -136,13 +136,32 @@ impl VoxelMap {
 
         let k = &frame.intrinsics;
         depth_edges(&frame.depth, cfg.depth_edge_threshold, cfg.depth_edge_margin, &mut scratch.edges);
+        let [near, far] = cfg.no_return_clearing;
+        // Rays of pixels without a return (see `no_return_clearing`), apart from the others.
+        let (mut nr_t_end, mut nr_ends) = (Vec::new(), Vec::new());
         for row in 0..k.height {
             for col in 0..k.width {
                 scratch.t_end.push(f32::NAN);
+                if far > near {
+                    nr_t_end.push(f32::NAN);
+                }
                 if scratch.edges[(row * k.width + col) as usize] {
                     continue;
                 }
-                let Some(z) = frame.depth.get(col, row) else { continue };
+                let Some(z) = frame.depth.get(col, row) else {
+                    if far > near {
+                        let p_c = k.back_project_pixel(col, row, 1.0);
+                        let z = far / p_c.coords.norm();
+                        let end = t * k.back_project_pixel(col, row, z);
+                        let e = [end.x / s, end.y / s, end.z / s];
+                        let ek = key_of(e);
+                        lo = VoxelKey::new(lo.x.min(ek.x), lo.y.min(ek.y), lo.z.min(ek.z));
+                        hi = VoxelKey::new(hi.x.max(ek.x), hi.y.max(ek.y), hi.z.max(ek.z));
+                        *nr_t_end.last_mut().expect("pushed above") = z as f32;
+                        nr_ends.push((e, true));
+                    }
+                    continue;
+                };
                 let p_c = k.back_project_pixel(col, row, z);
                 let range = p_c.coords.norm();
                 if range < cfg.min_range {
@@ -212,6 +231,29 @@ impl VoxelMap {
                     &mut scratch.missed,
                 ),
             }
+        }
+        if !nr_ends.is_empty() {
+            // Only voxels wholly beyond `near` (and not cleared already) are candidates.
+            let beyond = |key: &VoxelKey| {
+                let c = self.centre_of(*key);
+                (c - origin).norm() - s * 0.87 >= near && !scratch.missed.contains(key)
+            };
+            let candidates: Vec<VoxelKey> = scratch.candidates.iter().copied().filter(beyond).collect();
+            let rays = FrameRays { intrinsics: k, t_map_camera: &t, t_end: &nr_t_end, ends: &nr_ends, voxel_size: s };
+            let mut missed = Vec::new();
+            match cfg.clearing {
+                ClearingMethod::Projective => {
+                    missed_by_projection(&rays, &candidates, &mut scratch.tile_max, &mut missed)
+                }
+                ClearingMethod::RayWalk => missed_by_walk(
+                    &rays,
+                    (lo, hi),
+                    &candidates,
+                    (&mut scratch.bits, &mut scratch.block_bits),
+                    &mut missed,
+                ),
+            }
+            scratch.missed.extend(missed);
         }
 
         let free_l = super::logit(cfg.sensor.free_threshold) as f32;

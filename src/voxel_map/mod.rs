@@ -96,6 +96,14 @@ pub struct VoxelMapConfig {
     pub depth_edge_margin: u32,
     /// How free space along the rays is found (both methods agree).
     pub clearing: ClearingMethod,
+    /// `[near, far]`, metres: a pixel without a depth return clears the
+    /// voxels along its ray between these distances from the camera, as a
+    /// return beyond `far` would (nav2's `inf_is_valid`). This is what
+    /// clears where a person stood once the camera sees past them into
+    /// open space; voxels nearer than `near` are never cleared this way,
+    /// because a depth camera also reports no return for what is too
+    /// close. `[0, 0]` (default) disables it.
+    pub no_return_clearing: [f64; 2],
     /// Occupancy, class and traversability update parameters.
     pub sensor: SensorModel,
 }
@@ -110,6 +118,7 @@ impl Default for VoxelMapConfig {
             depth_edge_threshold: 0.03,
             depth_edge_margin: 3,
             clearing: ClearingMethod::default(),
+            no_return_clearing: [0.0, 0.0],
             sensor: SensorModel::default(),
         }
     }
@@ -131,6 +140,12 @@ impl VoxelMapConfig {
             return Err(VoxelMapError::BadRange(format!(
                 "depth_edge_threshold ({}) must be finite and >= 0, depth_edge_margin ({}) at most 64",
                 self.depth_edge_threshold, self.depth_edge_margin
+            )));
+        }
+        let [near, far] = self.no_return_clearing;
+        if !(near.is_finite() && far.is_finite() && 0.0 <= near && near <= far && far <= ray) {
+            return Err(VoxelMapError::BadRange(format!(
+                "no_return_clearing [{near}, {far}] needs 0 <= near <= far <= max_ray_length ({ray})"
             )));
         }
         self.sensor.validate().map_err(VoxelMapError::BadSensorModel)?;

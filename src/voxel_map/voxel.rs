@@ -105,6 +105,8 @@ pub struct Voxel {
     pub hits: u32,
     /// Stamp of the last frame that hit or cleared this voxel, seconds.
     pub last_update: f64,
+    /// Stamp of the frame whose return created this voxel, seconds.
+    pub created: f64,
     /// Stamp of the touch that marked this voxel, if any.
     pub interacted: Option<f64>,
 }
@@ -118,6 +120,7 @@ impl Voxel {
             occupancy_log_odds: 0.0,
             hits: 0,
             last_update: stamp,
+            created: stamp,
             interacted: None,
         }
     }
