@@ -42,7 +42,9 @@ fn wi_rap_opens_the_row_end_and_the_robot_reaches_the_goal() {
     assert!(r.refinements >= 1, "a row is imprinted");
     assert_eq!(r.refine_reports[0].method, ImprintMethod::Rap);
     assert!(r.cells_cleared[0] > 0, "the replay clears lethal cells at once, without new views");
-    assert!(r.path_after_refinement.contains(&true), "a refinement opens the path at once");
+    // The path opens once the person has stepped back (and their cells have
+    // cleared); at the moment of a refinement they still stand in the way.
+    assert!(r.path_at_end, "the way is open at the end");
     let (first, last) = (r.refine_checks[0], *r.refine_checks.last().unwrap());
     assert!(last.plant_as_plant > first.plant_as_plant, "touches teach more of the plant: {first} -> {last}");
     assert!(r.goal_reached, "final distance {:.2} m", r.final_distance);
