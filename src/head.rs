@@ -84,6 +84,11 @@ pub struct HeadRow {
     /// The row only takes part where `w · x >= min_cos`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_cos: Option<f32>,
+    /// The row only takes part where `w · x` beats every base row of
+    /// another class by this much: an imprinted row claims only what looks
+    /// more like it than like anything the base head knows to be otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_margin: Option<f32>,
     /// Traversability of what this row stands for (see the module docs).
     /// Imprinted rows carry it: a person touched those plants to show that
     /// the robot may push through them.
@@ -216,6 +221,14 @@ impl CosineHead {
         {
             return Err(HeadError::Invalid(format!("traversability {t} must lie in [0, 1]")));
         }
+        if let Some(m) = row.min_margin {
+            if row.origin == RowOrigin::Base {
+                return Err(HeadError::Invalid("a base row cannot have min_margin".into()));
+            }
+            if !(m.is_finite() && (0.0..=2.0).contains(&m)) {
+                return Err(HeadError::Invalid(format!("min_margin {m} must lie in [0, 2]")));
+            }
+        }
         if let Some(t) = row.min_cos {
             // Base rows always take part, so every pixel has a distribution.
             if row.origin == RowOrigin::Base {
@@ -245,9 +258,24 @@ impl CosineHead {
     pub fn predict(&self, x: &[f32]) -> PixelPrediction {
         // Two passes (max, then sum of exponentials) keep the softmax stable
         // without a buffer; the rows are few and D is small.
+        let mut base_best = [f32::NEG_INFINITY; NUM_CLASSES];
+        if self.rows.iter().any(|r| r.min_margin.is_some()) {
+            for row in self.rows.iter().filter(|r| r.origin == RowOrigin::Base) {
+                let b = &mut base_best[row.class as usize];
+                *b = b.max(dot(&row.weight, x));
+            }
+        }
         let logit = |row: &HeadRow| {
             let c = dot(&row.weight, x);
-            if row.min_cos.is_some_and(|t| c < t) { None } else { Some(self.scale * c) }
+            let rival = |m: f32| {
+                let best = (0..NUM_CLASSES).filter(|&k| k != row.class as usize).map(|k| base_best[k]);
+                best.fold(f32::NEG_INFINITY, f32::max) + m
+            };
+            if row.min_cos.is_some_and(|t| c < t) || row.min_margin.is_some_and(|m| c < rival(m)) {
+                None
+            } else {
+                Some(self.scale * c)
+            }
         };
         let mut best = (f32::NEG_INFINITY, 0);
         for (i, row) in self.rows.iter().enumerate() {
@@ -311,7 +339,15 @@ mod tests {
     use crate::scene_model::FeatureMap;
 
     fn row(class: SemanticClass, weight: Vec<f32>) -> HeadRow {
-        HeadRow { class, origin: RowOrigin::Base, weight, min_cos: None, traversability: None, note: String::new() }
+        HeadRow {
+            class,
+            origin: RowOrigin::Base,
+            weight,
+            min_cos: None,
+            min_margin: None,
+            traversability: None,
+            note: String::new(),
+        }
     }
 
     fn base() -> CosineHead {
@@ -414,5 +450,26 @@ mod tests {
         let f = FeatureMap::new(1, 1, 3, vec![0.0, 0.0, 1.0]).unwrap();
         let img = head.semantic_image(&SceneOutput::new(f, vec![0.5]).unwrap()).unwrap();
         assert!(img.class_probs(0, 0)[2] > 0.99);
+    }
+
+    #[test]
+    fn a_row_with_a_margin_takes_part_only_where_it_beats_the_other_classes() {
+        let imprinted = |min_margin| HeadRow {
+            origin: RowOrigin::Imprinted,
+            min_margin,
+            ..row(SemanticClass::Plant, vec![1.0, 1.0, 0.0])
+        };
+        let (mut tight, mut loose) = (base(), base());
+        tight.push_row(imprinted(Some(0.1))).unwrap();
+        loose.push_row(imprinted(None)).unwrap();
+        // The row beats the artificial row by 0.056 only: it wins without a margin, not with 0.1.
+        let near = [0.45, 0.893, 0.0];
+        assert!(loose.predict(&near).is_plant());
+        assert!(!tight.predict(&near).is_plant());
+        // By 0.39: plant either way.
+        let far = [0.8, 0.6, 0.0];
+        assert!(tight.predict(&far).is_plant() && tight.predict(&far).row == 3);
+        let bad = HeadRow { min_margin: Some(0.1), ..row(SemanticClass::Plant, vec![1.0, 0.0, 0.0]) };
+        assert!(CosineHead::new(3, 10.0, vec![bad]).is_err(), "a base row cannot have a margin");
     }
 }

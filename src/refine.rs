@@ -85,6 +85,17 @@ pub struct RefineConfig {
     /// Traversability of an imprinted row (see `head`): the touch showed
     /// the robot may push through these plants.
     pub touched_traversability: f32,
+    /// An imprinted row claims a pixel only where its cosine beats every
+    /// base row of another class by this much (`HeadRow::min_margin`): the
+    /// shipped features put artificial objects within 0.02 of a flowering
+    /// imprint while the flowering plants sit 0.04–0.1 above the artificial
+    /// prototypes, so the margin keeps boxes and people out. 0 disables it.
+    pub min_margin: f32,
+    /// Training pixels whose cosine to the closest base row of another
+    /// class than plant reaches this are left out of the mask: they look
+    /// like the objects the base head was trained on (a box behind the
+    /// leaves, a wall), not like a plant it misreads. 1 disables it.
+    pub max_rival_cos: f32,
 }
 
 impl Default for RefineConfig {
@@ -97,6 +108,8 @@ impl Default for RefineConfig {
             touch: TouchConfig::default(),
             guard: GuardConfig::default(),
             touched_traversability: 0.9,
+            min_margin: 0.0,
+            max_rival_cos: 0.94,
         }
     }
 }
@@ -113,6 +126,12 @@ impl RefineConfig {
                 "touched_traversability {} must lie in [0, 1]",
                 self.touched_traversability
             )));
+        }
+        if !(self.max_rival_cos.is_finite() && (-1.0..=1.0).contains(&self.max_rival_cos)) {
+            return Err(RefineError::Config(format!("max_rival_cos {} must lie in [-1, 1]", self.max_rival_cos)));
+        }
+        if !(self.min_margin.is_finite() && (0.0..=1.0).contains(&self.min_margin)) {
+            return Err(RefineError::Config(format!("min_margin {} must lie in [0, 1]", self.min_margin)));
         }
         let g = self.guard.max_outside_change;
         if !(g.is_finite() && (0.0..=1.0).contains(&g)) {
@@ -137,6 +156,13 @@ pub enum RefineError {
     /// The voxel map rejected a frame.
     #[error(transparent)]
     Map(#[from] VoxelMapError),
+    /// Every training pixel looks like an object the base head knows (see
+    /// `RefineConfig::max_rival_cos`): the touch was not on a misread plant.
+    #[error("every touched pixel looks like a known non-plant object (median cosine {median_cos:.3})")]
+    LooksLikeObject {
+        /// Median cosine of the left-out pixels to the closest non-plant base row.
+        median_cos: f32,
+    },
     /// Not enough touch frames yet.
     #[error("{have} touch frames with an interaction mask, {need} needed")]
     NotReady {
@@ -201,6 +227,10 @@ pub struct RefineReport {
     pub interaction_pixels: usize,
     /// Sum of the training masks' weights at feature resolution, all frames.
     pub training_weight: f64,
+    /// Median over the training pixels of their cosine to the closest base
+    /// row of another class than plant: how much the touched surface looks
+    /// like what the base head knows not to be plant.
+    pub base_rival_cos: f32,
     /// The guard's decision.
     pub guard: GuardDecision,
     /// Index of the new row (`None` when rejected).
@@ -427,16 +457,49 @@ impl Refiner {
             }
         }
         let interaction_pixels = union.iter().filter(|m| **m).count();
+        let rival_cos = |x: &[f32]| {
+            let base =
+                self.head.rows().iter().filter(|r| r.origin == RowOrigin::Base && r.class != SemanticClass::Plant);
+            base.map(|r| dot(&r.weight, x)).fold(-1.0f32, f32::max)
+        };
+        let mut left_out: Vec<f32> = Vec::new();
         let masks: Vec<Vec<f32>> = touches
             .iter()
             .map(|t| {
                 let k = &t.keyframe;
                 let (w, h) = (k.depth.width(), k.depth.height());
                 let o = &k.output;
-                training_mask(&self.head, &o.features, Some(&o.traversability), &union, (w, h), self.config.mask_mode)
+                let mut m = training_mask(
+                    &self.head,
+                    &o.features,
+                    Some(&o.traversability),
+                    &union,
+                    (w, h),
+                    self.config.mask_mode,
+                );
+                for (w, x) in m.iter_mut().zip(o.features.pixels()) {
+                    let c = if *w > 0.0 { rival_cos(x) } else { -1.0 };
+                    if c >= self.config.max_rival_cos {
+                        *w = 0.0;
+                        left_out.push(c);
+                    }
+                }
+                m
             })
             .collect();
-        let training_weight = masks.iter().flatten().map(|w| f64::from(*w)).sum();
+        let training_weight: f64 = masks.iter().flatten().map(|w| f64::from(*w)).sum();
+        if training_weight == 0.0 && !left_out.is_empty() {
+            left_out.sort_by(|a, b| a.total_cmp(b));
+            return Err(RefineError::LooksLikeObject { median_cos: left_out[left_out.len() / 2] });
+        }
+        let mut rival: Vec<f32> = touches
+            .iter()
+            .zip(&masks)
+            .flat_map(|(t, m)| t.keyframe.output.features.pixels().zip(m).filter(|(_, w)| **w > 0.0).map(|(x, _)| x))
+            .map(rival_cos)
+            .collect();
+        rival.sort_by(|a, b| a.total_cmp(b));
+        let base_rival_cos = rival.get(rival.len() / 2).copied().unwrap_or(-1.0);
         let last = &touches[touches.len() - 1].keyframe;
         let interaction_mask =
             (last.depth.width(), last.depth.height(), union.iter().map(|m| f32::from(u8::from(*m))).collect());
@@ -468,6 +531,7 @@ impl Refiner {
                     origin: RowOrigin::Imprinted,
                     weight,
                     min_cos,
+                    min_margin: (self.config.min_margin > 0.0).then_some(self.config.min_margin),
                     traversability: Some(self.config.touched_traversability),
                     note: format!("{} from {} touch frames", self.config.method.name(), touches.len()),
                 })?)
@@ -480,6 +544,7 @@ impl Refiner {
             frames: touches.len(),
             interaction_pixels,
             training_weight,
+            base_rival_cos,
             guard,
             row,
             replayed_frames: if row.is_some() { self.cache.len() } else { 0 },
@@ -501,7 +566,21 @@ impl Refiner {
         mut masked_cos: Vec<f32>,
     ) -> GuardDecision {
         let bound = self.config.guard.max_outside_change;
-        // Per outside pixel that is not plant now and that the row would win: its cosine.
+        // The head with the row as it would be added (margin included).
+        let mut candidate = self.head.clone();
+        let added = candidate.push_row(HeadRow {
+            class: SemanticClass::Plant,
+            origin: RowOrigin::Imprinted,
+            weight: weight.to_vec(),
+            min_cos: None,
+            min_margin: (self.config.min_margin > 0.0).then_some(self.config.min_margin),
+            traversability: None,
+            note: String::new(),
+        });
+        if added.is_err() {
+            return GuardDecision::Rejected { outside_change: 1.0 };
+        }
+        // Per outside pixel that is not plant now and that the row would turn plant: its cosine.
         let mut flips: Vec<f32> = Vec::new();
         let mut outside = 0usize;
         for k in self.cache.frames() {
@@ -516,10 +595,8 @@ impl Refiner {
                 if now.is_plant() {
                     continue;
                 }
-                let c_new = dot(weight, x);
-                let best_now = self.head.rows()[now.row].weight.as_slice();
-                if c_new > dot(best_now, x) {
-                    flips.push(c_new);
+                if candidate.predict(x).is_plant() {
+                    flips.push(dot(weight, x));
                 }
             }
         }

@@ -191,3 +191,27 @@ fn sphere_query_is_exact() {
     assert_eq!(marked, want);
     assert!(marked.iter().all(|&k| map.get(k).unwrap().interacted == Some(7.0)));
 }
+
+#[test]
+fn pixels_without_a_return_clear_only_beyond_the_near_limit() {
+    let with_box = SyntheticScene::ground_only().with_box(block(SemanticClass::ArtificialObject, 0.0));
+    let face = Point3::new(2.0, 0.0, 0.3);
+    let run = |no_return_clearing: [f64; 2]| {
+        let mut map = VoxelMap::new(VoxelMapConfig { no_return_clearing, ..Default::default() }).unwrap();
+        for i in 0..10 {
+            map.integrate(&frame(&with_box, f64::from(i))).unwrap();
+        }
+        assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty());
+        // The box has gone and the camera sees open space: no return anywhere.
+        for i in 10..40 {
+            let mut f = frame(&SyntheticScene::ground_only(), f64::from(i));
+            f.depth = plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap();
+            map.integrate(&f).unwrap();
+        }
+        map.voxels_in_sphere(&face, 0.04).unwrap().is_empty()
+    };
+    assert!(run([0.8, 4.0]), "open space clears where the box stood");
+    assert!(!run([0.0, 0.0]), "disabled: no return clears nothing");
+    assert!(!run([2.5, 4.0]), "nothing nearer than the near limit is cleared");
+    assert!(VoxelMap::new(VoxelMapConfig { no_return_clearing: [2.0, 1.0], ..Default::default() }).is_err());
+}

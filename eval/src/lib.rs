@@ -376,6 +376,7 @@ fn imprinted_head(
         origin: RowOrigin::Imprinted,
         weight,
         min_cos: None,
+        min_margin: None,
         traversability: Some(RefineConfig::default().touched_traversability),
         note: format!("{} from {} support pairs", method.name(), pairs.len()),
     })

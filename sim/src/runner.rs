@@ -16,7 +16,9 @@ use std::time::Instant;
 
 use nalgebra::{Point2, Point3};
 use plantnav::camera::PinholeIntrinsics;
-use plantnav::costmap::{Costmap2D, CostmapGeometry, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION};
+use plantnav::costmap::{
+    Costmap2D, CostmapGeometry, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION, PlantLayer,
+};
 use plantnav::frame::{Frame, SemanticClass};
 use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
@@ -392,12 +394,15 @@ impl<'a> Run<'a> {
                         self.report.planned_through.push(*p);
                     }
                 }
-                // Unobserved cells are the planner's to enter (nav2's allow_unknown).
+                // Unobserved cells are the planner's to enter (nav2's
+                // allow_unknown); the plant layer alone says what was seen
+                // (inflation gives unseen cells a cost too).
                 let costmap = self.nav.costmap();
                 let g = costmap.geometry();
+                let seen = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
                 for &(i, j) in &path.cells {
                     let at: [f64; 2] = g.cell_centre(i, j).into();
-                    if costmap.cost(i, j) != NO_INFORMATION
+                    if seen.cell_cost(self.nav.voxel_map(), g, i, j) != NO_INFORMATION
                         && self.judge.obstacle_cells.binary_search(&g.index(i, j)).is_ok()
                         && !self.report.obstacles_planned_through.contains(&at)
                     {

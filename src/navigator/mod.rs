@@ -244,6 +244,9 @@ pub enum TouchIgnoredReason {
     /// Everything the hand touched is the surveyed structure (pots,
     /// stems, pipes), which no touch can make passable.
     KnownStructure,
+    /// Every touched pixel looks like an object the base head knows not
+    /// to be plant: nothing is imprinted.
+    LooksLikeObject,
 }
 
 /// One refinement attempt and what it did to the costmap.
@@ -807,6 +810,10 @@ impl<'s> Navigator<'s> {
                 self.sink.event(EventLevel::Info, &format!("t {stamp:.1} s: the touched pixels are already plant"));
                 return ignored(TouchIgnoredReason::AlreadyPlant);
             }
+            Err(e @ RefineError::LooksLikeObject { .. }) => {
+                self.sink.event(EventLevel::Warning, &format!("t {stamp:.1} s: touch not imprinted: {e}"));
+                return ignored(TouchIgnoredReason::LooksLikeObject);
+            }
             Err(e) => return Err(e.into()),
         };
         let (w, h, m) = &report.interaction_mask;
@@ -915,11 +922,12 @@ fn base_isometry(pose: &BasePose) -> Isometry3<f64> {
 /// One line about a refinement.
 pub fn describe_refinement(r: &RefineReport) -> String {
     format!(
-        "{} from {} touch frames ({} interacted pixels, training weight {:.0}): {}; imprint {:.1} ms, guard {:.1} ms, replay of {} keyframes ({} voxels) {:.1} ms",
+        "{} from {} touch frames ({} interacted pixels, training weight {:.0}, median cosine to a non-plant base row {:.3}): {}; imprint {:.1} ms, guard {:.1} ms, replay of {} keyframes ({} voxels) {:.1} ms",
         r.method.name(),
         r.frames,
         r.interaction_pixels,
         r.training_weight,
+        r.base_rival_cos,
         r.guard,
         r.imprint_ms,
         r.guard_ms,

@@ -103,6 +103,20 @@ pub(super) fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, mar
     }
 }
 
+/// Half-width of the window that must hold no return at all before a
+/// pixel's ray clears (`no_return_clearing`), pixels: a dropout on a
+/// surface that returns elsewhere is a hole, not open space.
+const NO_RETURN_WINDOW: u32 = 2;
+
+fn no_return_around(depth: &crate::camera::DepthImage, col: u32, row: u32) -> bool {
+    let (w, h) = (depth.width(), depth.height());
+    let rows = row.saturating_sub(NO_RETURN_WINDOW)..=(row + NO_RETURN_WINDOW).min(h - 1);
+    rows.into_iter().all(|r| {
+        let cols = col.saturating_sub(NO_RETURN_WINDOW)..=(col + NO_RETURN_WINDOW).min(w - 1);
+        cols.into_iter().all(|c| depth.get(c, r).is_none())
+    })
+}
+
 impl VoxelMap {
     /// Fuses one frame into the map.
     ///
@@ -149,7 +163,7 @@ impl VoxelMap {
                     continue;
                 }
                 let Some(z) = frame.depth.get(col, row) else {
-                    if far > near {
+                    if far > near && no_return_around(&frame.depth, col, row) {
                         let p_c = k.back_project_pixel(col, row, 1.0);
                         let z = far / p_c.coords.norm();
                         let end = t * k.back_project_pixel(col, row, z);

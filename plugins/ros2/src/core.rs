@@ -439,6 +439,7 @@ fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
                 TouchIgnoredReason::NotBlocked => "not_blocked",
                 TouchIgnoredReason::NothingTouched => "nothing_touched",
                 TouchIgnoredReason::KnownStructure => "known_structure",
+                TouchIgnoredReason::LooksLikeObject => "looks_like_object",
             },
         }),
         NavEvent::FrameDropped { .. } => return None,
