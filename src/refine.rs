@@ -96,6 +96,10 @@ pub struct RefineConfig {
     /// like the objects the base head was trained on (a box behind the
     /// leaves, a wall), not like a plant it misreads. 1 disables it.
     pub max_rival_cos: f32,
+    /// A touch whose training weight is at least this share left out by
+    /// `max_rival_cos` is not imprinted at all: what the hand touched looks
+    /// mostly like a known object.
+    pub max_object_share: f64,
 }
 
 impl Default for RefineConfig {
@@ -110,6 +114,7 @@ impl Default for RefineConfig {
             touched_traversability: 0.9,
             min_margin: 0.0,
             max_rival_cos: 0.94,
+            max_object_share: 0.4,
         }
     }
 }
@@ -126,6 +131,9 @@ impl RefineConfig {
                 "touched_traversability {} must lie in [0, 1]",
                 self.touched_traversability
             )));
+        }
+        if !(self.max_object_share.is_finite() && (0.0..=1.0).contains(&self.max_object_share)) {
+            return Err(RefineError::Config(format!("max_object_share {} must lie in [0, 1]", self.max_object_share)));
         }
         if !(self.max_rival_cos.is_finite() && (-1.0..=1.0).contains(&self.max_rival_cos)) {
             return Err(RefineError::Config(format!("max_rival_cos {} must lie in [-1, 1]", self.max_rival_cos)));
@@ -156,9 +164,10 @@ pub enum RefineError {
     /// The voxel map rejected a frame.
     #[error(transparent)]
     Map(#[from] VoxelMapError),
-    /// Every training pixel looks like an object the base head knows (see
-    /// `RefineConfig::max_rival_cos`): the touch was not on a misread plant.
-    #[error("every touched pixel looks like a known non-plant object (median cosine {median_cos:.3})")]
+    /// Most of the training weight looks like an object the base head knows
+    /// (see `RefineConfig::max_rival_cos`, `max_object_share`): the touch
+    /// was not on a misread plant.
+    #[error("the touched pixels look like a known non-plant object (median cosine {median_cos:.3})")]
     LooksLikeObject {
         /// Median cosine of the left-out pixels to the closest non-plant base row.
         median_cos: f32,
@@ -462,7 +471,7 @@ impl Refiner {
                 self.head.rows().iter().filter(|r| r.origin == RowOrigin::Base && r.class != SemanticClass::Plant);
             base.map(|r| dot(&r.weight, x)).fold(-1.0f32, f32::max)
         };
-        let mut left_out: Vec<f32> = Vec::new();
+        let (mut left_out, mut left_weight): (Vec<f32>, f64) = (Vec::new(), 0.0);
         let masks: Vec<Vec<f32>> = touches
             .iter()
             .map(|t| {
@@ -480,6 +489,7 @@ impl Refiner {
                 for (w, x) in m.iter_mut().zip(o.features.pixels()) {
                     let c = if *w > 0.0 { rival_cos(x) } else { -1.0 };
                     if c >= self.config.max_rival_cos {
+                        left_weight += f64::from(*w);
                         *w = 0.0;
                         left_out.push(c);
                     }
@@ -488,7 +498,9 @@ impl Refiner {
             })
             .collect();
         let training_weight: f64 = masks.iter().flatten().map(|w| f64::from(*w)).sum();
-        if training_weight == 0.0 && !left_out.is_empty() {
+        // Mostly a known kind of object (a crate's face): the rest is its
+        // fringe, not a plant the base head misreads.
+        if !left_out.is_empty() && left_weight >= self.config.max_object_share * (left_weight + training_weight) {
             left_out.sort_by(|a, b| a.total_cmp(b));
             return Err(RefineError::LooksLikeObject { median_cos: left_out[left_out.len() / 2] });
         }

@@ -172,3 +172,25 @@ fn refinement_needs_its_touch_frames() {
     assert!(e.to_string().contains("0 touch frames"), "{e}");
     assert!(Refiner::new(base_head(), RefineConfig { frames: 0, ..Default::default() }).is_err());
 }
+
+#[test]
+fn a_touch_on_the_box_imprints_nothing() {
+    // The box's features are the base head's artificial direction itself:
+    // every touched pixel looks like a known object, so no row is added.
+    let (mut refiner, mut map, s) = run(RefineConfig::default());
+    let on_box = |map: &VoxelMap, k: &Keyframe| {
+        let (u, v) = s.k.project(&(k.t_map_camera.inverse() * Point3::new(2.0, 0.55, 0.4))).unwrap();
+        let config = TouchConfig::default();
+        let hand = HandKeypoint { u, v, confidence: 0.9 };
+        let reach = HandReach::lift(&hand, &k.depth, &k.intrinsics, &k.t_map_camera, &config).unwrap();
+        reach.voxels(map, config.radius).unwrap()
+    };
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        let keys = on_box(&map, &k);
+        assert!(refiner.touch(&mut map, &keys, &k).mask_pixels > 0);
+    }
+    let e = refiner.refine(&mut map).unwrap_err();
+    assert!(matches!(e, plantnav::refine::RefineError::LooksLikeObject { .. }), "{e}");
+    assert_eq!(refiner.head().imprinted_rows(), 0);
+}

@@ -4,14 +4,19 @@
 //! planned through, the touch frame's artificial pixels called plant, time
 //! and whether every expectation held.
 //!
-//! `cargo run --release -p plantnav-ort --example suite -- [FOLDER] [--method rap|map]`
+//! With `--cross`, a second pass runs every scenario again from the union
+//! of every imprinted row the first pass saved (heads × scenarios: under
+//! the head's class-sum rule the union turns at least as much into plant
+//! as any one of the heads).
+//!
+//! `cargo run --release -p plantnav-ort --example suite -- [FOLDER] [--method rap|map] [--head H] [--save-heads DIR] [--cross]`
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
-use plantnav::head::CosineHead;
+use plantnav::head::{CosineHead, RowOrigin};
 use plantnav::imprint::ImprintMethod;
 use plantnav::log_sink::NullSink;
 use plantnav::refine::GuardDecision;
@@ -28,6 +33,93 @@ struct Args {
     /// Imprinting for every scenario (default: each scenario's own).
     #[arg(long)]
     method: Option<String>,
+    /// Start every scenario from this head instead of the shipped one.
+    #[arg(long)]
+    head: Option<PathBuf>,
+    /// Save each scenario's refined head here as `<scenario>.head.json`.
+    #[arg(long)]
+    save_heads: Option<PathBuf>,
+    /// Then run every scenario from the union of all the saved heads.
+    #[arg(long)]
+    cross: bool,
+}
+
+struct Suite {
+    files: Vec<PathBuf>,
+    model: OrtSceneModel,
+    method: Option<ImprintMethod>,
+}
+
+impl Suite {
+    /// One table; `true` when every expectation held.
+    fn table(&mut self, head: &CosineHead, save_heads: Option<&Path>) -> Result<bool, String> {
+        println!(
+            "| scenario | method | blocked | stuck | touches | imprints | guard (acc/narrow/rej) | ignored | goal | obstacles freed | planned through obstacles | artificial called plant % | time s | expectations |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let mut all_hold = true;
+        for file in &self.files {
+            let mut scenario = Scenario::load(file).map_err(|e| format!("{}: {e}", file.display()))?;
+            let method = match &mut scenario.spec.model {
+                ModelSpec::Network(n) => {
+                    n.refine.method = self.method.unwrap_or(n.refine.method);
+                    n.refine.method.name()
+                }
+                ModelSpec::Oracle(_) => "oracle",
+            };
+            let head_out = save_heads.map(|d| d.join(format!("{}.head.json", scenario.spec.name)));
+            let options = RunOptions { head_out, ..Default::default() };
+            let clock = Instant::now();
+            let r = run_with_model(&scenario, &options, &mut NullSink, &mut self.model, head.clone())
+                .map_err(|e| format!("{}: {e}", file.display()))?;
+            let secs = clock.elapsed().as_secs_f64();
+            let count = |f: fn(&GuardDecision) -> bool| r.refine_reports.iter().filter(|x| f(&x.guard)).count();
+            let guard = format!(
+                "{}/{}/{}",
+                count(|g| matches!(g, GuardDecision::Accepted { .. })),
+                count(|g| matches!(g, GuardDecision::Narrowed { .. })),
+                count(|g| matches!(g, GuardDecision::Rejected { .. }))
+            );
+            let ignored: Vec<String> = r.touches_ignored.iter().map(|(why, n)| format!("{why:?} {n}")).collect();
+            let collateral =
+                r.refine_checks.last().map_or("-".to_string(), |c| format!("{:.1}", c.obstacle_as_plant * 100.0));
+            let failures = r.failures(&scenario);
+            all_hold &= failures.is_empty();
+            println!(
+                "| {} | {method} | {} | {} | {} | {} | {guard} | {} | {} | {} | {} | {collateral} | {secs:.0} | {} |",
+                scenario.spec.name,
+                r.blocked_before_refinement,
+                r.stuck_events.len(),
+                r.touched_parts,
+                r.refinements,
+                if ignored.is_empty() { "-".to_string() } else { ignored.join(", ") },
+                r.goal_reached,
+                r.obstacles_freed.len(),
+                r.obstacles_planned_through.len(),
+                if failures.is_empty() { "hold".to_string() } else { failures.join("; ") }
+            );
+        }
+        Ok(all_hold)
+    }
+}
+
+/// `base` with every imprinted row of the heads saved in `dir`.
+fn union_of(base: &CosineHead, dir: &Path) -> Result<CosineHead, String> {
+    let mut union = base.clone();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.to_string_lossy().ends_with(".head.json"))
+        .collect();
+    files.sort();
+    for f in &files {
+        let head = CosineHead::load(f).map_err(|e| e.to_string())?;
+        for row in head.rows().iter().filter(|r| r.origin == RowOrigin::Imprinted) {
+            union.push_row(row.clone()).map_err(|e| e.to_string())?;
+        }
+    }
+    println!("\nThe union of {} saved heads: {} imprinted rows\n", files.len(), union.imprinted_rows());
+    Ok(union)
 }
 
 fn run(args: Args) -> Result<bool, String> {
@@ -37,52 +129,22 @@ fn run(args: Args) -> Result<bool, String> {
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
         .collect();
     files.sort();
+    let method = match args.method.as_deref() {
+        None => None,
+        Some("rap") => Some(ImprintMethod::Rap),
+        Some("map") => Some(ImprintMethod::Map),
+        Some(other) => return Err(format!("--method {other}: expected rap or map")),
+    };
     let shipped = ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
-    let mut model = OrtSceneModel::load(&OrtConfig::new(&shipped.onnx)).map_err(|e| e.to_string())?;
-    let base = CosineHead::load(&shipped.head).map_err(|e| e.to_string())?;
-    println!(
-        "| scenario | method | blocked | stuck | touches | imprints | guard (acc/narrow/rej) | ignored | goal | obstacles freed | planned through obstacles | artificial called plant % | time s | expectations |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let mut all_hold = true;
-    for file in &files {
-        let mut scenario = Scenario::load(file).map_err(|e| format!("{}: {e}", file.display()))?;
-        if let (Some(m), ModelSpec::Network(n)) = (&args.method, &mut scenario.spec.model) {
-            n.refine.method = if m == "map" { ImprintMethod::Map } else { ImprintMethod::Rap };
-        }
-        let method = match &scenario.spec.model {
-            ModelSpec::Network(n) => n.refine.method.name(),
-            ModelSpec::Oracle(_) => "oracle",
-        };
-        let clock = Instant::now();
-        let r = run_with_model(&scenario, &RunOptions::default(), &mut NullSink, &mut model, base.clone())
-            .map_err(|e| format!("{}: {e}", file.display()))?;
-        let secs = clock.elapsed().as_secs_f64();
-        let count = |f: fn(&GuardDecision) -> bool| r.refine_reports.iter().filter(|x| f(&x.guard)).count();
-        let guard = format!(
-            "{}/{}/{}",
-            count(|g| matches!(g, GuardDecision::Accepted { .. })),
-            count(|g| matches!(g, GuardDecision::Narrowed { .. })),
-            count(|g| matches!(g, GuardDecision::Rejected { .. }))
-        );
-        let ignored: Vec<String> = r.touches_ignored.iter().map(|(why, n)| format!("{why:?} {n}")).collect();
-        let collateral =
-            r.refine_checks.last().map_or("-".to_string(), |c| format!("{:.1}", c.obstacle_as_plant * 100.0));
-        let failures = r.failures(&scenario);
-        all_hold &= failures.is_empty();
-        println!(
-            "| {} | {method} | {} | {} | {} | {} | {guard} | {} | {} | {} | {} | {collateral} | {secs:.0} | {} |",
-            scenario.spec.name,
-            r.blocked_before_refinement,
-            r.stuck_events.len(),
-            r.touched_parts,
-            r.refinements,
-            if ignored.is_empty() { "-".to_string() } else { ignored.join(", ") },
-            r.goal_reached,
-            r.obstacles_freed.len(),
-            r.obstacles_planned_through.len(),
-            if failures.is_empty() { "hold".to_string() } else { failures.join("; ") }
-        );
+    let model = OrtSceneModel::load(&OrtConfig::new(&shipped.onnx)).map_err(|e| e.to_string())?;
+    let base = CosineHead::load(args.head.as_ref().unwrap_or(&shipped.head)).map_err(|e| e.to_string())?;
+    let mut suite = Suite { files, model, method };
+    let scratch = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let saved = args.save_heads.clone().or_else(|| args.cross.then(|| scratch.path().to_path_buf()));
+    let mut all_hold = suite.table(&base, saved.as_deref())?;
+    if let (true, Some(dir)) = (args.cross, &saved) {
+        let union = union_of(&base, dir)?;
+        all_hold &= suite.table(&union, None)?;
     }
     Ok(all_hold)
 }

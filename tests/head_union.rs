@@ -1,0 +1,54 @@
+//! Adding imprinted plant rows never takes plant away from a pixel: the
+//! class-sum rule is monotone in plant rows (with or without `min_cos` and
+//! `min_margin`). This is why the suite's cross-product check (`--cross`)
+//! may run every scenario from the union of all refined heads: whatever
+//! one refined head calls plant, the union calls plant too.
+
+use plantnav::frame::SemanticClass;
+use plantnav::head::{CosineHead, HeadRow, RowOrigin};
+use proptest::prelude::*;
+
+const D: usize = 4;
+
+fn row(class: SemanticClass, origin: RowOrigin, weight: Vec<f32>) -> HeadRow {
+    HeadRow { class, origin, weight, min_cos: None, min_margin: None, traversability: None, note: String::new() }
+}
+
+fn vector() -> impl Strategy<Value = Vec<f32>> {
+    prop::collection::vec(-1.0f32..1.0, D).prop_filter("not zero", |v| v.iter().map(|x| x * x).sum::<f32>() > 1e-3)
+}
+
+fn imprinted() -> impl Strategy<Value = HeadRow> {
+    (vector(), prop::option::of(-0.5f32..0.9), prop::option::of(0.0f32..0.2)).prop_map(|(w, min_cos, min_margin)| {
+        HeadRow { min_cos, min_margin, traversability: Some(0.9), ..row(SemanticClass::Plant, RowOrigin::Imprinted, w) }
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    #[test]
+    fn more_plant_rows_never_take_plant_away(
+        base in prop::collection::vec(vector(), 3),
+        first in prop::collection::vec(imprinted(), 0..3),
+        more in prop::collection::vec(imprinted(), 1..4),
+        x in vector(),
+    ) {
+        let classes = [SemanticClass::Plant, SemanticClass::ArtificialObject, SemanticClass::Ground];
+        let rows = base.into_iter().zip(classes).map(|(w, c)| row(c, RowOrigin::Base, w)).collect();
+        let mut head = CosineHead::new(D, 16.0, rows).unwrap();
+        for r in first {
+            head.push_row(r).unwrap();
+        }
+        let n = x.iter().map(|v| v * v).sum::<f32>().sqrt();
+        let x: Vec<f32> = x.iter().map(|v| v / n).collect();
+        let before = head.predict(&x);
+        let mut union = head.clone();
+        for r in more {
+            union.push_row(r).unwrap();
+        }
+        let after = union.predict(&x);
+        prop_assert!(after.probs[0] >= before.probs[0] - 1e-5, "{:?} -> {:?}", before.probs, after.probs);
+        prop_assert!(!before.is_plant() || after.is_plant());
+    }
+}
