@@ -274,6 +274,11 @@ fn ros_domain_id_is_read_and_checked() {
 fn hand_keypoints_on_five_frames_refine_the_model() {
     let mut core = NodeCore::new(config()).unwrap();
     let frames = flowering_frames(7, 50.0).unwrap();
+    // A goal among the flowering plants: the robot is stuck, so touches teach.
+    let mut goal = PoseStamped::default();
+    goal.pose.orientation.w = 1.0;
+    (goal.pose.position.x, goal.pose.position.y) = (1.4, 0.0);
+    core.handle(Incoming::Goal(goal));
     let mut refined = Vec::new();
     for (i, (f, (u, v))) in frames.iter().enumerate() {
         feed(&mut core, f);
