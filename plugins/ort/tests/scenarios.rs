@@ -3,8 +3,10 @@
 //! it, the person touches those plants, WI-RAP imprinting and replay clear
 //! lethal cells at once, the path opens and the robot reaches the goal
 //! while the box beside the plants stays lethal. WI-MAP runs on the same
-//! scenario and its outcome is printed (it reaches the goal too, but turns
-//! the box passable). Real obstacles stay lethal in the other scenarios.
+//! scenario and its outcome is printed (it reaches the goal too; since
+//! touches count only what the map held before the hand came, the box
+//! stays lethal there as well). Real obstacles stay lethal in the other
+//! scenarios.
 
 use std::path::Path;
 
@@ -53,8 +55,8 @@ fn wi_rap_opens_the_row_end_and_the_robot_reaches_the_goal() {
 
 #[test]
 fn wi_map_runs_on_the_same_row_end() {
-    // The baseline's outcome is recorded, not required: on this scenario it
-    // reaches the goal but leaves the box beside the plants passable.
+    // The baseline's outcome is recorded, not required (it used to leave
+    // the box beside the plants passable; today the box stays lethal).
     let mut s = scenario("row_end_touch.toml");
     let ModelSpec::Network(n) = &mut s.spec.model else { panic!("a network scenario") };
     n.refine.method = ImprintMethod::Map;
