@@ -99,6 +99,13 @@ pub struct HeadRow {
     pub note: String,
 }
 
+impl HeadRow {
+    /// A row with no threshold, margin, traversability or note.
+    pub fn new(class: SemanticClass, origin: RowOrigin, weight: Vec<f32>) -> Self {
+        Self { class, origin, weight, min_cos: None, min_margin: None, traversability: None, note: String::new() }
+    }
+}
+
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct HeadFile {
@@ -137,6 +144,10 @@ fn normalised(weight: &[f32]) -> Result<Vec<f32>, HeadError> {
         return Err(HeadError::Invalid("a row has zero weight".into()));
     }
     Ok(weight.iter().map(|v| v / norm).collect())
+}
+
+fn best_other_than(best: &[f32; NUM_CLASSES], class: SemanticClass) -> f32 {
+    (0..NUM_CLASSES).filter(|&k| k != class as usize).map(|k| best[k]).fold(f32::NEG_INFINITY, f32::max)
 }
 
 /// Dot product of two equally long slices.
@@ -258,19 +269,14 @@ impl CosineHead {
     pub fn predict(&self, x: &[f32]) -> PixelPrediction {
         // Two passes (max, then sum of exponentials) keep the softmax stable
         // without a buffer; the rows are few and D is small.
-        let mut base_best = [f32::NEG_INFINITY; NUM_CLASSES];
-        if self.rows.iter().any(|r| r.min_margin.is_some()) {
-            for row in self.rows.iter().filter(|r| r.origin == RowOrigin::Base) {
-                let b = &mut base_best[row.class as usize];
-                *b = b.max(dot(&row.weight, x));
-            }
-        }
+        let base_best = if self.rows.iter().any(|r| r.min_margin.is_some()) {
+            self.base_best(x)
+        } else {
+            [f32::NEG_INFINITY; NUM_CLASSES]
+        };
         let logit = |row: &HeadRow| {
             let c = dot(&row.weight, x);
-            let rival = |m: f32| {
-                let best = (0..NUM_CLASSES).filter(|&k| k != row.class as usize).map(|k| base_best[k]);
-                best.fold(f32::NEG_INFINITY, f32::max) + m
-            };
+            let rival = |m: f32| best_other_than(&base_best, row.class) + m;
             if row.min_cos.is_some_and(|t| c < t) || row.min_margin.is_some_and(|m| c < rival(m)) {
                 None
             } else {
@@ -302,6 +308,22 @@ impl CosineHead {
             *p /= total;
         }
         PixelPrediction { probs, row: best.1, traversability_mass: t_mass / total, traversability_sum: t_sum / total }
+    }
+
+    /// Per class, the highest cosine of its base rows to `x`.
+    pub fn base_best(&self, x: &[f32]) -> [f32; NUM_CLASSES] {
+        let mut best = [f32::NEG_INFINITY; NUM_CLASSES];
+        for row in self.rows.iter().filter(|r| r.origin == RowOrigin::Base) {
+            let b = &mut best[row.class as usize];
+            *b = b.max(dot(&row.weight, x));
+        }
+        best
+    }
+
+    /// The highest cosine to `x` of a base row of another class than
+    /// `class`: what `x` looks like besides it.
+    pub fn rival_cos(&self, x: &[f32], class: SemanticClass) -> f32 {
+        best_other_than(&self.base_best(x), class)
     }
 
     /// Errors unless features of dimension `dim` fit this head.
@@ -339,15 +361,7 @@ mod tests {
     use crate::scene_model::FeatureMap;
 
     fn row(class: SemanticClass, weight: Vec<f32>) -> HeadRow {
-        HeadRow {
-            class,
-            origin: RowOrigin::Base,
-            weight,
-            min_cos: None,
-            min_margin: None,
-            traversability: None,
-            note: String::new(),
-        }
+        HeadRow::new(class, RowOrigin::Base, weight)
     }
 
     fn base() -> CosineHead {

@@ -466,12 +466,9 @@ impl Refiner {
             }
         }
         let interaction_pixels = union.iter().filter(|m| **m).count();
-        let rival_cos = |x: &[f32]| {
-            let base =
-                self.head.rows().iter().filter(|r| r.origin == RowOrigin::Base && r.class != SemanticClass::Plant);
-            base.map(|r| dot(&r.weight, x)).fold(-1.0f32, f32::max)
-        };
-        let (mut left_out, mut left_weight): (Vec<f32>, f64) = (Vec::new(), 0.0);
+        // Per training pixel, its cosine to the closest non-plant base row:
+        // the ones left out and the ones kept.
+        let (mut left_out, mut kept, mut left_weight): (Vec<f32>, Vec<f32>, f64) = (Vec::new(), Vec::new(), 0.0);
         let masks: Vec<Vec<f32>> = touches
             .iter()
             .map(|t| {
@@ -486,12 +483,14 @@ impl Refiner {
                     (w, h),
                     self.config.mask_mode,
                 );
-                for (w, x) in m.iter_mut().zip(o.features.pixels()) {
-                    let c = if *w > 0.0 { rival_cos(x) } else { -1.0 };
+                for (w, x) in m.iter_mut().zip(o.features.pixels()).filter(|(w, _)| **w > 0.0) {
+                    let c = self.head.rival_cos(x, SemanticClass::Plant);
                     if c >= self.config.max_rival_cos {
                         left_weight += f64::from(*w);
                         *w = 0.0;
                         left_out.push(c);
+                    } else {
+                        kept.push(c);
                     }
                 }
                 m
@@ -504,14 +503,8 @@ impl Refiner {
             left_out.sort_by(|a, b| a.total_cmp(b));
             return Err(RefineError::LooksLikeObject { median_cos: left_out[left_out.len() / 2] });
         }
-        let mut rival: Vec<f32> = touches
-            .iter()
-            .zip(&masks)
-            .flat_map(|(t, m)| t.keyframe.output.features.pixels().zip(m).filter(|(_, w)| **w > 0.0).map(|(x, _)| x))
-            .map(rival_cos)
-            .collect();
-        rival.sort_by(|a, b| a.total_cmp(b));
-        let base_rival_cos = rival.get(rival.len() / 2).copied().unwrap_or(-1.0);
+        kept.sort_by(|a, b| a.total_cmp(b));
+        let base_rival_cos = kept.get(kept.len() / 2).copied().unwrap_or(-1.0);
         let last = &touches[touches.len() - 1].keyframe;
         let interaction_mask =
             (last.depth.width(), last.depth.height(), union.iter().map(|m| f32::from(u8::from(*m))).collect());
@@ -531,22 +524,21 @@ impl Refiner {
             .iter()
             .flat_map(|p| p.features.pixels().zip(p.mask).filter(|(_, m)| **m > 0.0).map(|(x, _)| dot(&weight, x)))
             .collect();
-        let guard = self.guard(map, &touched, &weight, masked_cos);
+        let mut new_row = HeadRow {
+            min_margin: (self.config.min_margin > 0.0).then_some(self.config.min_margin),
+            traversability: Some(self.config.touched_traversability),
+            note: format!("{} from {} touch frames", self.config.method.name(), touches.len()),
+            ..HeadRow::new(SemanticClass::Plant, RowOrigin::Imprinted, weight)
+        };
+        let guard = self.guard(map, &touched, &new_row, masked_cos);
         let guard_ms = clock.elapsed().as_secs_f64() * 1e3;
 
         let row = match guard {
             GuardDecision::Rejected { .. } => None,
             GuardDecision::Accepted { .. } | GuardDecision::Narrowed { .. } => {
-                let min_cos = if let GuardDecision::Narrowed { min_cos, .. } = guard { Some(min_cos) } else { None };
-                Some(self.head.push_row(HeadRow {
-                    class: SemanticClass::Plant,
-                    origin: RowOrigin::Imprinted,
-                    weight,
-                    min_cos,
-                    min_margin: (self.config.min_margin > 0.0).then_some(self.config.min_margin),
-                    traversability: Some(self.config.touched_traversability),
-                    note: format!("{} from {} touch frames", self.config.method.name(), touches.len()),
-                })?)
+                new_row.min_cos =
+                    if let GuardDecision::Narrowed { min_cos, .. } = guard { Some(min_cos) } else { None };
+                Some(self.head.push_row(new_row)?)
             }
         };
         let clock = Instant::now();
@@ -574,22 +566,14 @@ impl Refiner {
         &self,
         map: &VoxelMap,
         touched: &HashSet<VoxelKey>,
-        weight: &[f32],
+        row: &HeadRow,
         mut masked_cos: Vec<f32>,
     ) -> GuardDecision {
         let bound = self.config.guard.max_outside_change;
+        let weight = &row.weight;
         // The head with the row as it would be added (margin included).
         let mut candidate = self.head.clone();
-        let added = candidate.push_row(HeadRow {
-            class: SemanticClass::Plant,
-            origin: RowOrigin::Imprinted,
-            weight: weight.to_vec(),
-            min_cos: None,
-            min_margin: (self.config.min_margin > 0.0).then_some(self.config.min_margin),
-            traversability: None,
-            note: String::new(),
-        });
-        if added.is_err() {
+        if candidate.push_row(row.clone()).is_err() {
             return GuardDecision::Rejected { outside_change: 1.0 };
         }
         // Per outside pixel that is not plant now and that the row would turn plant: its cosine.

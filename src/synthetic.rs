@@ -160,15 +160,7 @@ pub fn toy_head() -> CosineHead {
     let row = |class, i: usize| {
         let mut weight = vec![0.0; TOY_DIM];
         weight[i] = 1.0;
-        HeadRow {
-            class,
-            origin: RowOrigin::Base,
-            weight,
-            min_cos: None,
-            min_margin: None,
-            traversability: None,
-            note: String::new(),
-        }
+        HeadRow::new(class, RowOrigin::Base, weight)
     };
     let rows =
         vec![row(SemanticClass::Plant, 0), row(SemanticClass::ArtificialObject, 1), row(SemanticClass::Ground, 2)];

@@ -24,7 +24,7 @@ pub struct TouchConfig {
     pub min_confidence: f32,
     /// How far behind its visible surface the hand reaches, metres: depth
     /// at the keypoint is the hand's own surface, and what it touches lies
-    /// behind it ([`mark_held_touch`] marks around that segment).
+    /// behind it ([`HandReach`] is that segment).
     pub hand_depth: f64,
 }
 
@@ -186,16 +186,27 @@ pub fn mask_of_voxels(
     k: &PinholeIntrinsics,
     t_map_camera: &Isometry3<f64>,
 ) -> Vec<bool> {
-    let mut mask = vec![false; (depth.width() * depth.height()) as usize];
     if keys.is_empty() {
-        return mask;
+        return vec![false; (depth.width() * depth.height()) as usize];
     }
+    mask_where(map, depth, k, t_map_camera, |key| keys.contains(&key))
+}
+
+/// Per depth pixel: does `inside` hold for the key of its 3D point?
+fn mask_where(
+    map: &VoxelMap,
+    depth: &DepthImage,
+    k: &PinholeIntrinsics,
+    t_map_camera: &Isometry3<f64>,
+    inside: impl Fn(VoxelKey) -> bool,
+) -> Vec<bool> {
+    let mut mask = vec![false; (depth.width() * depth.height()) as usize];
     for row in 0..depth.height() {
         for col in 0..depth.width() {
             let Some(z) = depth.get(col, row) else { continue };
             let p = t_map_camera * k.back_project_pixel(col, row, z);
             if let Ok(key) = map.key_of(&p) {
-                mask[(row * depth.width() + col) as usize] = keys.contains(&key);
+                mask[(row * depth.width() + col) as usize] = inside(key);
             }
         }
     }
@@ -209,20 +220,10 @@ pub fn interaction_mask(
     k: &PinholeIntrinsics,
     t_map_camera: &Isometry3<f64>,
 ) -> Vec<bool> {
-    let mut mask = vec![false; (depth.width() * depth.height()) as usize];
     if map.iter().all(|(_, v)| v.interacted.is_none()) {
-        return mask;
+        return vec![false; (depth.width() * depth.height()) as usize];
     }
-    for row in 0..depth.height() {
-        for col in 0..depth.width() {
-            let Some(z) = depth.get(col, row) else { continue };
-            let p = t_map_camera * k.back_project_pixel(col, row, z);
-            if let Ok(Some(v)) = map.voxel_at(&p) {
-                mask[(row * depth.width() + col) as usize] = v.interacted.is_some();
-            }
-        }
-    }
-    mask
+    mask_where(map, depth, k, t_map_camera, |key| map.get(key).is_some_and(|v| v.interacted.is_some()))
 }
 
 /// The share of each `stride × stride` block that `mask` covers: the mask

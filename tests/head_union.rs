@@ -10,17 +10,18 @@ use proptest::prelude::*;
 
 const D: usize = 4;
 
-fn row(class: SemanticClass, origin: RowOrigin, weight: Vec<f32>) -> HeadRow {
-    HeadRow { class, origin, weight, min_cos: None, min_margin: None, traversability: None, note: String::new() }
-}
-
 fn vector() -> impl Strategy<Value = Vec<f32>> {
     prop::collection::vec(-1.0f32..1.0, D).prop_filter("not zero", |v| v.iter().map(|x| x * x).sum::<f32>() > 1e-3)
 }
 
 fn imprinted() -> impl Strategy<Value = HeadRow> {
     (vector(), prop::option::of(-0.5f32..0.9), prop::option::of(0.0f32..0.2)).prop_map(|(w, min_cos, min_margin)| {
-        HeadRow { min_cos, min_margin, traversability: Some(0.9), ..row(SemanticClass::Plant, RowOrigin::Imprinted, w) }
+        HeadRow {
+            min_cos,
+            min_margin,
+            traversability: Some(0.9),
+            ..HeadRow::new(SemanticClass::Plant, RowOrigin::Imprinted, w)
+        }
     })
 }
 
@@ -35,7 +36,7 @@ proptest! {
         x in vector(),
     ) {
         let classes = [SemanticClass::Plant, SemanticClass::ArtificialObject, SemanticClass::Ground];
-        let rows = base.into_iter().zip(classes).map(|(w, c)| row(c, RowOrigin::Base, w)).collect();
+        let rows = base.into_iter().zip(classes).map(|(w, c)| HeadRow::new(c, RowOrigin::Base, w)).collect();
         let mut head = CosineHead::new(D, 16.0, rows).unwrap();
         for r in first {
             head.push_row(r).unwrap();

@@ -372,13 +372,9 @@ fn imprinted_head(
     let weight = imprint(method, &pairs).map_err(|e| EvalError::Method(format!("{}: {e}", method.name())))?;
     let mut out = head.clone();
     out.push_row(HeadRow {
-        class: SemanticClass::Plant,
-        origin: RowOrigin::Imprinted,
-        weight,
-        min_cos: None,
-        min_margin: None,
         traversability: Some(RefineConfig::default().touched_traversability),
         note: format!("{} from {} support pairs", method.name(), pairs.len()),
+        ..HeadRow::new(SemanticClass::Plant, RowOrigin::Imprinted, weight)
     })
     .map_err(|e| EvalError::Method(e.to_string()))?;
     Ok(out)

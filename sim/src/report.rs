@@ -50,8 +50,6 @@ pub struct Report {
     pub stuck_events: Vec<StuckReport>,
     /// Refinements that added a row to the head.
     pub refinements: usize,
-    /// Touch frame sets whose interacted pixels were all plant already.
-    pub touches_already_plant: usize,
     /// Hand keypoints the navigator ignored, by reason.
     pub touches_ignored: Vec<(TouchIgnoredReason, usize)>,
     /// Every refinement attempt, in order.
@@ -106,7 +104,6 @@ impl Report {
             path_at_end: false,
             stuck_events: Vec::new(),
             refinements: 0,
-            touches_already_plant: 0,
             touches_ignored: Vec::new(),
             refine_reports: Vec::new(),
             refine_checks: Vec::new(),
@@ -125,6 +122,11 @@ impl Report {
             timings: StageTimings::default(),
             outputs: Vec::new(),
         }
+    }
+
+    /// Touch frame sets whose interacted pixels were all plant already.
+    pub fn touches_already_plant(&self) -> usize {
+        self.touches_ignored.iter().filter(|(r, _)| *r == TouchIgnoredReason::AlreadyPlant).map(|(_, n)| n).sum()
     }
 
     /// The expectations this run broke, one line each (empty: all held).
@@ -207,7 +209,7 @@ impl std::fmt::Display for Report {
             "  refinements: {} rows imprinted in {} attempts; {} touch sets already plant",
             self.refinements,
             self.refine_reports.len(),
-            self.touches_already_plant
+            self.touches_already_plant()
         )?;
         for (((r, path), c), cleared) in self
             .refine_reports

@@ -23,7 +23,7 @@ use plantnav::frame::{Frame, SemanticClass};
 use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
 use plantnav::log_sink::{EventLevel, LogSink, NullSink};
-use plantnav::navigator::{BasePose, NavEvent, Navigator, StuckReport, TouchIgnoredReason};
+use plantnav::navigator::{BasePose, NavEvent, Navigator, StuckReport};
 use plantnav::planner::PlanOutcome;
 use plantnav::scene_model::{RgbImage, SceneModel};
 use plantnav::voxel_map::VoxelMap;
@@ -357,9 +357,6 @@ impl<'a> Run<'a> {
                 self.report.refine_reports.push(r.report);
             }
             Some(NavEvent::TouchIgnored { reason, .. }) => {
-                if reason == TouchIgnoredReason::AlreadyPlant {
-                    self.report.touches_already_plant += 1;
-                }
                 match self.report.touches_ignored.iter_mut().find(|(r, _)| *r == reason) {
                     Some((_, n)) => *n += 1,
                     None => self.report.touches_ignored.push((reason, 1)),

@@ -11,7 +11,7 @@ use crate::costmap::{CostmapGeometry, InflationConfig, PlantLayerConfig};
 use crate::planner::PlannerConfig;
 use crate::progress::ProgressConfig;
 use crate::refine::RefineConfig;
-use crate::voxel_map::VoxelMapConfig;
+use crate::voxel_map::{VoxelMapConfig, VoxelMapError};
 
 /// The robot's footprint: a box centred on the base frame, x forward.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -148,10 +148,9 @@ impl NavigatorConfig {
         self.progress.validate().map_err(|e| invalid("progress", e))?;
         self.refine.validate().map_err(|e| invalid("refine", e))?;
         VoxelMapConfig::validate(&self.voxel_map()).map_err(|e| {
-            let field = if e.to_string().contains("no_return_clearing") {
-                "costmap.no_return_clearing"
-            } else {
-                "costmap.resolution"
+            let field = match e {
+                VoxelMapError::BadNoReturnClearing { .. } => "costmap.no_return_clearing",
+                _ => "costmap.resolution",
             };
             invalid(field, e)
         })?;

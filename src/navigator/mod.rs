@@ -237,15 +237,15 @@ pub enum TouchIgnoredReason {
     /// The robot has not been stuck since the way was last open: a touch
     /// teaches only about what blocks the way.
     NotBlocked,
-    /// Nothing the map held before the robot got stuck lies within the
+    /// Nothing the map held before the hand was first seen lies within the
     /// touch radius of the hand: a touch in the air (the hand and arm
     /// themselves never count).
     NothingTouched,
     /// Everything the hand touched is the surveyed structure (pots,
     /// stems, pipes), which no touch can make passable.
     KnownStructure,
-    /// Every touched pixel looks like an object the base head knows not
-    /// to be plant: nothing is imprinted.
+    /// Most of the touched pixels look like an object the base head knows
+    /// not to be plant: nothing is imprinted.
     LooksLikeObject,
 }
 
@@ -706,7 +706,7 @@ impl<'s> Navigator<'s> {
 
     /// Why cell `(i, j)` costs what it does.
     fn blocking_cause(&self, i: u32, j: u32) -> BlockingCause {
-        if self.fixed.as_ref().is_some_and(|f| f.cost(i, j) == LETHAL_OBSTACLE) {
+        if known_structure_at(self.fixed.as_ref(), i, j) {
             return BlockingCause::KnownStructure;
         }
         let costmap = self.costmap();
@@ -792,10 +792,9 @@ impl<'s> Navigator<'s> {
             return ignored(TouchIgnoredReason::NothingTouched);
         }
         let g = *self.costmap.master().geometry();
-        let fixed = |p: Point3<f64>| {
-            let f = self.fixed.as_ref();
-            g.world_to_cell(p.x, p.y).is_some_and(|(i, j)| f.is_some_and(|f| f.cost(i, j) == LETHAL_OBSTACLE))
-        };
+        let structure = self.fixed.as_ref();
+        let fixed =
+            |p: Point3<f64>| g.world_to_cell(p.x, p.y).is_some_and(|(i, j)| known_structure_at(structure, i, j));
         keys.retain(|&key| !fixed(self.map.centre_of(key)));
         if keys.is_empty() {
             return ignored(TouchIgnoredReason::KnownStructure);
@@ -900,6 +899,11 @@ impl<'s> Navigator<'s> {
         self.update_costmap();
         Ok(())
     }
+}
+
+/// Whether cell `(i, j)` is lethal in the known structure alone.
+fn known_structure_at(fixed: Option<&Costmap2D>, i: u32, j: u32) -> bool {
+    fixed.is_some_and(|f| f.cost(i, j) == LETHAL_OBSTACLE)
 }
 
 fn dropped(stamp: f64, reason: &dyn std::fmt::Display) -> FrameUpdate {

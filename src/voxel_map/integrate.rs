@@ -117,6 +117,22 @@ fn no_return_around(depth: &crate::camera::DepthImage, col: u32, row: u32) -> bo
     })
 }
 
+/// The candidates some ray of `rays` passes through, by `method`, appended to `missed`.
+fn find_missed(
+    method: ClearingMethod,
+    rays: &FrameRays<'_>,
+    span: (VoxelKey, VoxelKey),
+    candidates: &[VoxelKey],
+    tile_max: &mut Vec<f32>,
+    bits: (&mut Vec<u64>, &mut Vec<u64>),
+    missed: &mut Vec<VoxelKey>,
+) {
+    match method {
+        ClearingMethod::Projective => missed_by_projection(rays, candidates, tile_max, missed),
+        ClearingMethod::RayWalk => missed_by_walk(rays, span, candidates, bits, missed),
+    }
+}
+
 impl VoxelMap {
     /// Fuses one frame into the map.
     ///
@@ -233,41 +249,30 @@ impl VoxelMap {
                 ends: &scratch.ends,
                 voxel_size: s,
             };
-            match cfg.clearing {
-                ClearingMethod::Projective => {
-                    missed_by_projection(&rays, &scratch.candidates, &mut scratch.tile_max, &mut scratch.missed)
-                }
-                ClearingMethod::RayWalk => missed_by_walk(
-                    &rays,
-                    (lo, hi),
-                    &scratch.candidates,
-                    (&mut scratch.bits, &mut scratch.block_bits),
-                    &mut scratch.missed,
-                ),
-            }
+            let bits = (&mut scratch.bits, &mut scratch.block_bits);
+            find_missed(
+                cfg.clearing,
+                &rays,
+                (lo, hi),
+                &scratch.candidates,
+                &mut scratch.tile_max,
+                bits,
+                &mut scratch.missed,
+            );
         }
         if !nr_ends.is_empty() {
             // Only voxels wholly beyond `near` (and not cleared already) are candidates.
+            let mut cleared = scratch.missed.clone();
+            cleared.sort_unstable_by_key(|k| k.pack());
             let beyond = |key: &VoxelKey| {
                 let c = self.centre_of(*key);
-                (c - origin).norm() - s * 0.87 >= near && !scratch.missed.contains(key)
+                let known = cleared.binary_search_by_key(&key.pack(), |k| k.pack()).is_ok();
+                (c - origin).norm() - s * 0.87 >= near && !known
             };
             let candidates: Vec<VoxelKey> = scratch.candidates.iter().copied().filter(beyond).collect();
             let rays = FrameRays { intrinsics: k, t_map_camera: &t, t_end: &nr_t_end, ends: &nr_ends, voxel_size: s };
-            let mut missed = Vec::new();
-            match cfg.clearing {
-                ClearingMethod::Projective => {
-                    missed_by_projection(&rays, &candidates, &mut scratch.tile_max, &mut missed)
-                }
-                ClearingMethod::RayWalk => missed_by_walk(
-                    &rays,
-                    (lo, hi),
-                    &candidates,
-                    (&mut scratch.bits, &mut scratch.block_bits),
-                    &mut missed,
-                ),
-            }
-            scratch.missed.extend(missed);
+            let bits = (&mut scratch.bits, &mut scratch.block_bits);
+            find_missed(cfg.clearing, &rays, (lo, hi), &candidates, &mut scratch.tile_max, bits, &mut scratch.missed);
         }
 
         let free_l = super::logit(cfg.sensor.free_threshold) as f32;

@@ -47,6 +47,18 @@ pub enum VoxelMapError {
     /// A sensor-model parameter is out of range.
     #[error("invalid sensor model: {0}")]
     BadSensorModel(String),
+    /// `no_return_clearing` is not `0 <= near <= far <= max_ray_length`.
+    #[error(
+        "invalid range limits: no_return_clearing [{near}, {far}] needs 0 <= near <= far <= max_ray_length ({ray})"
+    )]
+    BadNoReturnClearing {
+        /// Its near end, metres.
+        near: f64,
+        /// Its far end, metres.
+        far: f64,
+        /// `max_ray_length`, metres.
+        ray: f64,
+    },
     /// The clearing buffer for one frame would not fit in memory.
     #[error(
         "max_ray_length / voxel_size = {cells} cells per axis needs a {bits}-bit clearing buffer, over the {MAX_CLEARING_BITS}-bit limit"
@@ -144,9 +156,7 @@ impl VoxelMapConfig {
         }
         let [near, far] = self.no_return_clearing;
         if !(near.is_finite() && far.is_finite() && 0.0 <= near && near <= far && far <= ray) {
-            return Err(VoxelMapError::BadRange(format!(
-                "no_return_clearing [{near}, {far}] needs 0 <= near <= far <= max_ray_length ({ray})"
-            )));
+            return Err(VoxelMapError::BadNoReturnClearing { near, far, ray });
         }
         self.sensor.validate().map_err(VoxelMapError::BadSensorModel)?;
         let cells = (2.0 * ray / self.voxel_size).ceil() as u64 + 3;
