@@ -100,6 +100,15 @@ pub struct RefineConfig {
     /// `max_rival_cos` is not imprinted at all: what the hand touched looks
     /// mostly like a known object.
     pub max_object_share: f64,
+    /// Train only on the latest `frames` cached frames from before the hand
+    /// came (pinned when it comes), with each frame's own mask, instead of
+    /// the touch frames and the stuck view under their OR-ed mask. The
+    /// touch frames show the hand and arm inside the touched voxels, and
+    /// colour is registered to depth only to a few pixels, so their masks
+    /// carry the person's colours; views from before carry none. Off by
+    /// default: measured, it keeps people out of the rows but clears fewer
+    /// blockages (README, "The scenario suite").
+    pub train_before_touch: bool,
 }
 
 impl Default for RefineConfig {
@@ -115,6 +124,7 @@ impl Default for RefineConfig {
             min_margin: 0.0,
             max_rival_cos: 0.94,
             max_object_share: 0.4,
+            train_before_touch: false,
         }
     }
 }
@@ -172,6 +182,10 @@ pub enum RefineError {
         /// Median cosine of the left-out pixels to the closest non-plant base row.
         median_cos: f32,
     },
+    /// With `train_before_touch`: no cached frame from before the hand
+    /// came shows the touched voxels.
+    #[error("no frame from before the hand came shows the touched voxels")]
+    NoCleanView,
     /// Not enough touch frames yet.
     #[error("{have} touch frames with an interaction mask, {need} needed")]
     NotReady {
@@ -283,6 +297,9 @@ pub struct Refiner {
     /// The voxels touched since the last refinement: one touch's masks
     /// never mix in what an earlier touch (a box, say) marked.
     touched: HashSet<VoxelKey>,
+    /// With `train_before_touch`: the cached frames from before the first
+    /// hand since the last refinement came, oldest first.
+    before: Vec<Keyframe>,
 }
 
 impl std::fmt::Debug for Refiner {
@@ -358,6 +375,7 @@ impl Refiner {
             cache: KeyframeCache::new(config.keyframes),
             touches: Vec::new(),
             touched: HashSet::new(),
+            before: Vec::new(),
         })
     }
 
@@ -420,10 +438,23 @@ impl Refiner {
         self.cache.pin_latest();
     }
 
+    /// The touching hand was first seen at `since`: with
+    /// `train_before_touch`, keeps the latest `frames` cached frames from
+    /// before then for training (once per refinement).
+    pub fn hand_arrived(&mut self, since: f64) {
+        if self.config.train_before_touch && self.before.is_empty() {
+            let mut before: Vec<Keyframe> =
+                self.cache.frames().rev().filter(|k| k.stamp < since).take(self.config.frames).cloned().collect();
+            before.reverse();
+            self.before = before;
+        }
+    }
+
     /// Forgets the touch frames and touched voxels collected so far.
     pub fn forget_touches(&mut self) {
         self.touches.clear();
         self.touched.clear();
+        self.before.clear();
     }
 
     /// Replaces the head (same D), forgets collected touch frames and
@@ -450,9 +481,18 @@ impl Refiner {
         let clock = Instant::now();
         let mut touches = std::mem::take(&mut self.touches);
         let touched = std::mem::take(&mut self.touched);
-        // The view before the person came shows what the hand now hides.
-        if let Some(k) = self.cache.pinned() {
-            let mask = mask_of_voxels(map, &touched, &k.depth, &k.intrinsics, &k.t_map_camera);
+        let before = std::mem::take(&mut self.before);
+        let mask_in = |k: &Keyframe| mask_of_voxels(map, &touched, &k.depth, &k.intrinsics, &k.t_map_camera);
+        let own_masks = self.config.train_before_touch;
+        if own_masks {
+            touches = before.into_iter().map(|k| TouchFrame { mask: mask_in(&k), keyframe: k }).collect();
+            touches.retain(|t| t.mask.iter().any(|m| *m));
+            if touches.is_empty() {
+                return Err(RefineError::NoCleanView);
+            }
+        } else if let Some(k) = self.cache.pinned() {
+            // The view before the person came shows what the hand now hides.
+            let mask = mask_in(k);
             if mask.iter().any(|m| *m) {
                 touches.insert(0, TouchFrame { keyframe: k.clone(), mask });
             }
@@ -479,7 +519,7 @@ impl Refiner {
                     &self.head,
                     &o.features,
                     Some(&o.traversability),
-                    &union,
+                    if own_masks { &t.mask } else { &union },
                     (w, h),
                     self.config.mask_mode,
                 );

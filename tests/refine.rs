@@ -194,3 +194,39 @@ fn a_touch_on_the_box_imprints_nothing() {
     assert!(matches!(e, plantnav::refine::RefineError::LooksLikeObject { .. }), "{e}");
     assert_eq!(refiner.head().imprinted_rows(), 0);
 }
+
+/// Five touch frames (stamps 10..14, not cached) with the hand on the plant.
+fn touch_the_plant(refiner: &mut Refiner, map: &mut VoxelMap, s: &Scene) {
+    for i in 0..5 {
+        let k = keyframe(s, 10.0 + f64::from(i));
+        let keys = touched(map, s, &k);
+        refiner.touch(map, &keys, &k);
+    }
+}
+
+#[test]
+fn trained_before_the_touch_the_row_comes_from_the_views_without_the_hand() {
+    // The touch frames are not cached (as when the hand hides the plant);
+    // the frames from before the hand came (stamps 0..2) are, and with
+    // `train_before_touch` they alone train the row.
+    let (mut refiner, mut map, s) = run(RefineConfig { train_before_touch: true, ..Default::default() });
+    refiner.hand_arrived(10.0);
+    touch_the_plant(&mut refiner, &mut map, &s);
+    let report = refiner.refine(&mut map).unwrap();
+    assert_eq!(report.frames, 3, "the three cached frames from before stamp 10");
+    assert_eq!(report.row, Some(3));
+    let after = costmap(&mut map);
+    assert_eq!(after.master().cost_at(2.05, -0.25), Some(50), "the touched plant is passable at once");
+    assert_eq!(after.master().cost_at(2.05, 0.55), Some(LETHAL_OBSTACLE), "the box stays lethal");
+}
+
+#[test]
+fn trained_before_the_touch_with_no_earlier_view_nothing_is_imprinted() {
+    // The hand came before any cached frame: no view without it exists.
+    let (mut refiner, mut map, s) = run(RefineConfig { train_before_touch: true, ..Default::default() });
+    refiner.hand_arrived(0.0);
+    touch_the_plant(&mut refiner, &mut map, &s);
+    let e = refiner.refine(&mut map).unwrap_err();
+    assert!(matches!(e, plantnav::refine::RefineError::NoCleanView), "{e}");
+    assert_eq!(refiner.head().imprinted_rows(), 0);
+}

@@ -2,7 +2,8 @@
 
 Per sample: `<name>_rgb.png`, `<name>_labels.png` (0 plant, 1
 artificial_object, 2 ground, 255 none), `<name>_traversable.png` (0/1, 255),
-`<name>_variety.png`. Labels are brought to the feature resolution (1/4) by
+`<name>_variety.png`, `<name>_part.png` (index into the manifest's `parts`,
+255 ground or nothing). Labels are brought to the feature resolution (1/4) by
 area: a block's label is its majority class when that class covers at least
 half the block, else it is ignored; its traversability target is the
 traversable fraction of its labelled pixels.
@@ -30,13 +31,15 @@ def export(out, count, seed, varieties, repo):
 
 
 def ensure(out, count, seed, varieties, repo):
-    """The dataset at `out`, exported first when it is missing or different."""
+    """The dataset at `out`, exported first when it is missing, different or
+    older than the part labels."""
     manifest = os.path.join(out, "manifest.json")
     if os.path.exists(manifest):
         with open(manifest) as f:
             m = json.load(f)
         want = [float(v) for v in varieties.split(",")]
-        if m["count"] == count and m["seed"] == seed and np.allclose(m["variety_weights"], want):
+        same = m["count"] == count and m["seed"] == seed and np.allclose(m["variety_weights"], want)
+        if same and "parts" in m:
             return
     export(out, count, seed, varieties, repo)
 
@@ -62,7 +65,7 @@ def load(folder):
     """All samples: rgb (N, H, W, 3) uint8, full-res labels and varieties, block targets."""
     with open(os.path.join(folder, "manifest.json")) as f:
         manifest = json.load(f)
-    rgb, labels, variety, cls, trav, tw = [], [], [], [], [], []
+    rgb, labels, variety, part, cls, trav, tw = [], [], [], [], [], [], []
     for s in manifest["samples"]:
         p = os.path.join(folder, s["name"])
         rgb.append(np.asarray(Image.open(p + "_rgb.png").convert("RGB")))
@@ -70,6 +73,7 @@ def load(folder):
         tr = np.asarray(Image.open(p + "_traversable.png"))
         labels.append(lab)
         variety.append(np.asarray(Image.open(p + "_variety.png")))
+        part.append(np.asarray(Image.open(p + "_part.png")))
         c, t, w = block_labels(lab, tr)
         cls.append(c)
         trav.append(t)
@@ -78,8 +82,10 @@ def load(folder):
         "rgb": np.stack(rgb),
         "labels": np.stack(labels),
         "variety": np.stack(variety),
+        "part": np.stack(part),
         "cls": np.stack(cls),
         "trav": np.stack(trav),
         "trav_weight": np.stack(tw),
         "varieties": manifest["varieties"],
+        "parts": manifest["parts"],
     }

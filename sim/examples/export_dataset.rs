@@ -1,7 +1,8 @@
 //! Writes a training set from randomised greenhouse scenes: per sample an
 //! RGB PNG, a class-label PNG (0 plant, 1 artificial_object, 2 ground,
 //! 255 nothing), a traversability PNG (0/1, 255 nothing), a variety PNG
-//! (index into plantnav_sim::Variety::ALL, 255 not a plant), a 16-bit
+//! (index into plantnav_sim::Variety::ALL, 255 not a plant), a part PNG
+//! (index into plantnav_sim::Part::ALL, 255 ground or nothing), a 16-bit
 //! depth PNG in millimetres (0 = no return), camera info JSON; and a
 //! manifest. Deterministic by seed.
 //!
@@ -11,8 +12,8 @@ use std::path::{Path, PathBuf};
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use plantnav_sim::Variety;
 use plantnav_sim::dataset::{DatasetConfig, Sample};
+use plantnav_sim::{Part, Variety};
 use serde_json::json;
 
 #[derive(Parser)]
@@ -54,6 +55,7 @@ fn write_sample(dir: &Path, name: &str, s: &Sample) -> Result<serde_json::Value,
     save_png(&dir.join(format!("{name}_labels.png")), gray(&f.labels))?;
     save_png(&dir.join(format!("{name}_traversable.png")), gray(&f.traversable))?;
     save_png(&dir.join(format!("{name}_variety.png")), gray(&f.variety))?;
+    save_png(&dir.join(format!("{name}_part.png")), gray(&f.part))?;
     let mm: Vec<u16> =
         f.depth
             .data()
@@ -129,6 +131,7 @@ fn main() -> std::process::ExitCode {
         "count": args.count,
         "classes": ["plant", "artificial_object", "ground"],
         "varieties": Variety::ALL.iter().map(|v| v.name()).collect::<Vec<_>>(),
+        "parts": Part::ALL.iter().map(|p| p.name()).collect::<Vec<_>>(),
         "variety_weights": variety_weights,
         "depth_unit": "millimetre, 0 = no return",
         "label_none": 255,

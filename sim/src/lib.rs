@@ -22,7 +22,7 @@ use std::path::PathBuf;
 
 pub use appearance::{Appearance, Variety};
 pub use render::{CameraRig, Lighting, RenderedFrame, Renderer, SensorNoise};
-pub use world::{GroundKind, ObjectSpec, Primitive, RowSpec, World, WorldSpec};
+pub use world::{GroundKind, ObjectSpec, Part, Primitive, RowSpec, World, WorldSpec};
 
 /// What went wrong loading or running a simulation.
 #[derive(Debug, thiserror::Error)]

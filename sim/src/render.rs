@@ -154,6 +154,9 @@ pub struct RenderedFrame {
     pub traversable: Vec<u8>,
     /// Plant variety per colour pixel (index into [`Variety::ALL`], [`NO_LABEL`]).
     pub variety: Vec<u8>,
+    /// Part kind per colour pixel (index into [`Part::ALL`], [`NO_LABEL`] for
+    /// the ground and the sky).
+    pub part: Vec<u8>,
 }
 
 impl RenderedFrame {
@@ -202,6 +205,7 @@ impl Renderer {
             labels: vec![NO_LABEL; n],
             traversable: vec![NO_LABEL; n],
             variety: vec![NO_LABEL; n],
+            part: vec![NO_LABEL; n],
         };
         let mut cos = vec![1.0f32; n];
         // max(0): a NaN or negative sigma (unvalidated settings) means no noise, not a panic.
@@ -215,12 +219,12 @@ impl Renderer {
                 let mut colour = self.lighting.sky;
                 if let Some(hit) = world.cast_ray(&origin, &dir, self.noise.max_depth) {
                     let p = origin + dir * hit.toi;
-                    let (appearance, class, traversable) = match hit.primitive {
+                    let (appearance, class, traversable, part) = match hit.primitive {
                         Some(j) => {
                             let q = &world.primitives()[j];
-                            (q.appearance, q.class, q.traversable)
+                            (q.appearance, q.class, q.traversable, q.part.index())
                         }
-                        None => (ground, SemanticClass::Ground, true),
+                        None => (ground, SemanticClass::Ground, true, NO_LABEL),
                     };
                     let albedo = appearance.albedo([p.x, p.y, p.z]);
                     let lambert = hit.normal.dot(&sun).max(0.0) as f32;
@@ -230,6 +234,7 @@ impl Renderer {
                     cos[i] = hit.normal.dot(&dir).abs() as f32;
                     out.labels[i] = class as u8;
                     out.traversable[i] = u8::from(traversable);
+                    out.part[i] = part;
                     out.variety[i] = appearance
                         .variety
                         .map_or(NO_LABEL, |v| Variety::ALL.iter().position(|&x| x == v).unwrap_or(0) as u8);

@@ -11,6 +11,7 @@ use std::path::PathBuf;
 
 use crate::render::RenderedFrame;
 use crate::scenario::Scenario;
+use crate::world::Part;
 
 /// Median time per stage, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -267,6 +268,16 @@ pub struct TruthCheck {
     pub obstacle_as_plant: f64,
     /// Ground pixels called plant.
     pub ground_as_plant: f64,
+    /// Per part kind ([`Part::ALL`] order), the share of its pixels called
+    /// plant; `None` where the frame shows none of it.
+    pub part_as_plant: [Option<f64>; Part::ALL.len()],
+}
+
+impl TruthCheck {
+    /// The share of `part`'s pixels called plant, if the frame shows any.
+    pub fn part(&self, part: Part) -> Option<f64> {
+        self.part_as_plant[part.index() as usize]
+    }
 }
 
 impl std::fmt::Display for TruthCheck {
@@ -286,13 +297,20 @@ pub fn check_against_truth(head: &CosineHead, k: &Keyframe, truth: &RenderedFram
     let fw = k.output.features.width();
     let stride = (truth.width / fw).max(1);
     let (mut plant, mut total) = ([0usize; 3], [0usize; 3]);
+    let (mut part_plant, mut part_total) = ([0usize; Part::ALL.len()], [0usize; Part::ALL.len()]);
     for (i, &label) in truth.labels.iter().enumerate() {
         let Some(c) = SemanticClass::from_index(label as usize) else { continue };
         let (col, row) = (i as u32 % truth.width / stride, i as u32 / truth.width / stride);
-        let p = head.predict(k.output.features.pixel((row * fw + col) as usize));
+        let is_plant = usize::from(head.predict(k.output.features.pixel((row * fw + col) as usize)).is_plant());
         total[c as usize] += 1;
-        plant[c as usize] += usize::from(p.is_plant());
+        plant[c as usize] += is_plant;
+        if let Some(j) = truth.part.get(i).map(|&p| p as usize).filter(|&p| p < Part::ALL.len()) {
+            part_total[j] += 1;
+            part_plant[j] += is_plant;
+        }
     }
     let share = |c: usize| plant[c] as f64 / total[c].max(1) as f64;
-    TruthCheck { plant_as_plant: share(0), obstacle_as_plant: share(1), ground_as_plant: share(2) }
+    let part_as_plant =
+        std::array::from_fn(|j| (part_total[j] > 0).then(|| part_plant[j] as f64 / part_total[j] as f64));
+    TruthCheck { plant_as_plant: share(0), obstacle_as_plant: share(1), ground_as_plant: share(2), part_as_plant }
 }

@@ -70,6 +70,63 @@ fn default_reach() -> f64 {
     0.45
 }
 
+/// What a primitive is part of: the ground-truth kind behind its class,
+/// so that a report can say which kind of real obstacle a head gets wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Part {
+    /// Leaves and thin branches (plant, traversable).
+    Leaf,
+    /// A thick stem (plant, not traversable).
+    Stem,
+    /// A pot, in a row or on its own.
+    Pot,
+    /// A box or crate.
+    Box,
+    /// A heating pipe or rail.
+    Pipe,
+    /// A shelf's legs and boards.
+    Shelf,
+    /// A person's body, arms and hands.
+    Person,
+}
+
+impl Part {
+    /// All parts, in a fixed order (index = label value in datasets).
+    pub const ALL: [Part; 7] = [Part::Leaf, Part::Stem, Part::Pot, Part::Box, Part::Pipe, Part::Shelf, Part::Person];
+
+    /// The part's name in files and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Leaf => "leaf",
+            Part::Stem => "stem",
+            Part::Pot => "pot",
+            Part::Box => "box",
+            Part::Pipe => "pipe",
+            Part::Shelf => "shelf",
+            Part::Person => "person",
+        }
+    }
+
+    /// Its ground-truth class.
+    pub fn class(self) -> SemanticClass {
+        match self {
+            Part::Leaf | Part::Stem => SemanticClass::Plant,
+            _ => SemanticClass::ArtificialObject,
+        }
+    }
+
+    /// Whether the robot can push through it (leaves only).
+    pub fn traversable(self) -> bool {
+        self == Part::Leaf
+    }
+
+    /// Index in [`Part::ALL`].
+    pub fn index(self) -> u8 {
+        Part::ALL.iter().position(|&p| p == self).unwrap_or(0) as u8
+    }
+}
+
 /// A man-made object.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -146,6 +203,8 @@ pub struct Primitive {
     pub traversable: bool,
     /// How it looks.
     pub appearance: Appearance,
+    /// What kind of thing it is a part of.
+    pub part: Part,
     /// Part of the greenhouse's built structure (row pots and stems, pipes),
     /// which a surveyed map would show; boxes, shelves and people are not.
     pub fixed: bool,
@@ -248,15 +307,9 @@ impl WorldSpec {
     }
 }
 
-fn push(
-    prims: &mut Vec<Primitive>,
-    pose: Isometry3<f64>,
-    shape: SharedShape,
-    class: SemanticClass,
-    traversable: bool,
-    appearance: Appearance,
-) {
-    prims.push(Primitive { pose, shape, class, traversable, appearance, fixed: false });
+fn push(prims: &mut Vec<Primitive>, pose: Isometry3<f64>, shape: SharedShape, part: Part, appearance: Appearance) {
+    let (class, traversable) = (part.class(), part.traversable());
+    prims.push(Primitive { pose, shape, class, traversable, appearance, part, fixed: false });
 }
 
 /// Marks the primitives pushed since `from` as fixed structure.
@@ -268,14 +321,7 @@ fn mark_fixed(prims: &mut [Primitive], from: usize) {
 
 fn pot(prims: &mut Vec<Primitive>, x: f64, y: f64, colour: [f32; 3]) {
     let pose = pose_along(Point3::new(x, y, 0.13), Vector3::z());
-    push(
-        prims,
-        pose,
-        SharedShape::new(Cylinder::new(0.13, 0.14)),
-        SemanticClass::ArtificialObject,
-        false,
-        Appearance::plain(colour),
-    );
+    push(prims, pose, SharedShape::new(Cylinder::new(0.13, 0.14)), Part::Pot, Appearance::plain(colour));
 }
 
 /// Leaves: a cluster of flattened balls around `centre` (traversable).
@@ -293,8 +339,7 @@ fn leaf_cluster(prims: &mut Vec<Primitive>, rng: &mut ChaCha8Rng, centre: Point3
                 prims,
                 pose_at([c.x, c.y, c.z]),
                 SharedShape::new(Ball::new(r)),
-                SemanticClass::Plant,
-                true,
+                Part::Leaf,
                 Appearance::leaf(variety),
             );
         }
@@ -319,8 +364,7 @@ fn build_row(row: &RowSpec, rng: &mut ChaCha8Rng, prims: &mut Vec<Primitive>) {
             prims,
             pose_along(stem_centre, Vector3::z()),
             SharedShape::new(Cylinder::new((h - 0.26) / 2.0, 0.025)),
-            SemanticClass::Plant,
-            false,
+            Part::Stem,
             Appearance::stem(row.variety),
         );
         mark_fixed(prims, first);
@@ -335,8 +379,7 @@ fn build_row(row: &RowSpec, rng: &mut ChaCha8Rng, prims: &mut Vec<Primitive>) {
                     prims,
                     Isometry3::identity(),
                     SharedShape::new(Capsule::new(from, tip, 0.008)),
-                    SemanticClass::Plant,
-                    true,
+                    Part::Leaf,
                     Appearance::leaf(row.variety),
                 );
                 leaf_cluster(prims, rng, tip, 0.08, row.variety);
@@ -360,8 +403,7 @@ fn build_row(row: &RowSpec, rng: &mut ChaCha8Rng, prims: &mut Vec<Primitive>) {
                     prims,
                     Isometry3::identity(),
                     SharedShape::new(Capsule::new(from, Point3::new(c.x, c.y, 0.4), 0.006)),
-                    SemanticClass::Plant,
-                    true,
+                    Part::Leaf,
                     Appearance::leaf(variety),
                 );
             }
@@ -370,7 +412,6 @@ fn build_row(row: &RowSpec, rng: &mut ChaCha8Rng, prims: &mut Vec<Primitive>) {
 }
 
 fn build_object(o: &ObjectSpec, prims: &mut Vec<Primitive>) {
-    let art = SemanticClass::ArtificialObject;
     match *o {
         ObjectSpec::Box { at, size, yaw_deg } => {
             let pose = Isometry3::new(Vector3::new(at[0], at[1], size[2] / 2.0), Vector3::z() * yaw_deg.to_radians());
@@ -378,8 +419,7 @@ fn build_object(o: &ObjectSpec, prims: &mut Vec<Primitive>) {
                 prims,
                 pose,
                 SharedShape::new(Cuboid::new(Vector3::from(size) / 2.0)),
-                art,
-                false,
+                Part::Box,
                 Appearance::plain([0.55, 0.42, 0.25]),
             );
         }
@@ -389,8 +429,7 @@ fn build_object(o: &ObjectSpec, prims: &mut Vec<Primitive>) {
                 prims,
                 Isometry3::identity(),
                 SharedShape::new(Capsule::new(f, t, radius)),
-                art,
-                false,
+                Part::Pipe,
                 Appearance::plain([0.70, 0.70, 0.72]),
             );
             let last = prims.len() - 1;
@@ -402,15 +441,14 @@ fn build_object(o: &ObjectSpec, prims: &mut Vec<Primitive>) {
             let metal = Appearance::plain([0.40, 0.42, 0.45]);
             for (sx, sy) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
                 let leg = frame * pose_at([sx * (l - 0.02), sy * (w - 0.02), h / 2.0]);
-                push(prims, leg, SharedShape::new(Cuboid::new(Vector3::new(0.02, 0.02, h / 2.0))), art, false, metal);
+                push(prims, leg, SharedShape::new(Cuboid::new(Vector3::new(0.02, 0.02, h / 2.0))), Part::Shelf, metal);
             }
             for z in [h * 0.45, h - 0.02] {
                 push(
                     prims,
                     frame * pose_at([0.0, 0.0, z]),
                     SharedShape::new(Cuboid::new(Vector3::new(l, w, 0.02))),
-                    art,
-                    false,
+                    Part::Shelf,
                     Appearance::plain([0.60, 0.50, 0.35]),
                 );
             }
@@ -428,7 +466,6 @@ pub fn rest_hand(feet: Point3<f64>) -> Point3<f64> {
 /// A standing person at `feet` (legs, torso, head, arms; artificial_object,
 /// not traversable); with `hand`, the right arm reaches to that point.
 pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut Vec<Primitive>) {
-    let art = SemanticClass::ArtificialObject;
     let clothes = Appearance::plain([0.20, 0.25, 0.45]);
     let skin = Appearance::plain([0.80, 0.62, 0.50]);
     let at = |dx: f64, dy: f64, z: f64| Point3::new(feet.x + dx, feet.y + dy, z);
@@ -437,8 +474,7 @@ pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut V
             prims,
             Isometry3::identity(),
             SharedShape::new(Capsule::new(at(0.0, dy, 0.08), at(0.0, dy, 0.85), 0.08)),
-            art,
-            false,
+            Part::Person,
             clothes,
         );
     }
@@ -446,23 +482,21 @@ pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut V
         prims,
         Isometry3::identity(),
         SharedShape::new(Capsule::new(at(0.0, 0.0, 0.95), at(0.0, 0.0, 1.40), 0.18)),
-        art,
-        false,
+        Part::Person,
         clothes,
     );
-    push(prims, pose_at([feet.x, feet.y, 1.68]), SharedShape::new(Ball::new(0.11)), art, false, skin);
+    push(prims, pose_at([feet.x, feet.y, 1.68]), SharedShape::new(Ball::new(0.11)), Part::Person, skin);
     let shoulder = at(0.0, -0.22, 1.42);
     let hand = hand.unwrap_or(rest_hand(feet));
-    push(prims, Isometry3::identity(), SharedShape::new(Capsule::new(shoulder, hand, 0.045)), art, false, clothes);
+    push(prims, Isometry3::identity(), SharedShape::new(Capsule::new(shoulder, hand, 0.045)), Part::Person, clothes);
     push(
         prims,
         Isometry3::identity(),
         SharedShape::new(Capsule::new(at(0.0, 0.22, 1.42), at(0.05, 0.25, 0.85), 0.045)),
-        art,
-        false,
+        Part::Person,
         clothes,
     );
-    push(prims, pose_at([hand.x, hand.y, hand.z]), SharedShape::new(Ball::new(0.045)), art, false, skin);
+    push(prims, pose_at([hand.x, hand.y, hand.z]), SharedShape::new(Ball::new(0.045)), Part::Person, skin);
 }
 
 /// Entry distance of a ray into a box (slab test with a precomputed

@@ -13,7 +13,7 @@ use plantnav_sim::render::NO_LABEL;
 use plantnav_sim::robot::{Robot, RobotSpec};
 use plantnav_sim::runner::{RunOptions, run_file};
 use plantnav_sim::scenario::Scenario;
-use plantnav_sim::{CameraRig, Renderer, SensorNoise, SimError, Variety, WorldSpec};
+use plantnav_sim::{CameraRig, Part, Renderer, SensorNoise, SimError, Variety, WorldSpec};
 
 /// A path in the repository (tests run in this crate's folder).
 fn repo(path: &str) -> PathBuf {
@@ -170,6 +170,33 @@ fn the_robot_pushes_through_leaves_but_not_pots() {
     let moved = into.drive(&world, 0.4, 0.0, 8.0);
     assert!(moved < 1.5 && into.x < 2.0, "drove through a pot to x = {}", into.x);
     assert!(!into.in_collision(&world));
+}
+
+#[test]
+fn every_part_label_agrees_with_its_class() {
+    // A person and a box in front of the rows: every labelled pixel's part
+    // has the pixel's class, and the ground and sky have no part.
+    let world: WorldSpec = toml::from_str(
+        "[[rows]]\nfrom = [0.0, 0.6]\nto = [4.0, 0.6]\n\n[[objects]]\nkind = \"person\"\nat = [2.0, 0.0]\n\n\
+         [[objects]]\nkind = \"box\"\nat = [2.0, -0.6]\nsize = [0.4, 0.4, 0.5]\n",
+    )
+    .unwrap();
+    let world = world.build().unwrap();
+    let robot = Robot::new(RobotSpec::default(), [0.0, 0.0, 0.0]);
+    let f = Renderer::default().render(&world, &rig(&robot), 0);
+    let mut seen = std::collections::HashSet::new();
+    for (&label, &part) in f.labels.iter().zip(&f.part) {
+        match Part::ALL.get(part as usize) {
+            Some(p) => {
+                assert_eq!(p.class() as u8, label, "{p:?}");
+                seen.insert(*p);
+            }
+            None => assert!(label == NO_LABEL || label == SemanticClass::Ground as u8),
+        }
+    }
+    for p in [Part::Leaf, Part::Box, Part::Person] {
+        assert!(seen.contains(&p), "{p:?} not in view");
+    }
 }
 
 #[test]

@@ -247,6 +247,9 @@ pub enum TouchIgnoredReason {
     /// Most of the touched pixels look like an object the base head knows
     /// not to be plant: nothing is imprinted.
     LooksLikeObject,
+    /// With `refine.train_before_touch`: no cached frame from before the
+    /// hand came shows the touched voxels, so nothing is imprinted.
+    NoCleanView,
 }
 
 /// One refinement attempt and what it did to the costmap.
@@ -799,6 +802,7 @@ impl<'s> Navigator<'s> {
         if keys.is_empty() {
             return ignored(TouchIgnoredReason::KnownStructure);
         }
+        refiner.hand_arrived(since);
         refiner.touch(&mut self.map, &keys, &k);
         if !refiner.ready() {
             return Ok(None);
@@ -808,6 +812,10 @@ impl<'s> Navigator<'s> {
             Err(RefineError::Imprint(ImprintError::EmptyMask(_))) => {
                 self.sink.event(EventLevel::Info, &format!("t {stamp:.1} s: the touched pixels are already plant"));
                 return ignored(TouchIgnoredReason::AlreadyPlant);
+            }
+            Err(e @ RefineError::NoCleanView) => {
+                self.sink.event(EventLevel::Warning, &format!("t {stamp:.1} s: touch not imprinted: {e}"));
+                return ignored(TouchIgnoredReason::NoCleanView);
             }
             Err(e @ RefineError::LooksLikeObject { .. }) => {
                 self.sink.event(EventLevel::Warning, &format!("t {stamp:.1} s: touch not imprinted: {e}"));

@@ -9,19 +9,21 @@
 //! the head's class-sum rule the union turns at least as much into plant
 //! as any one of the heads).
 //!
-//! `cargo run --release -p plantnav-ort --example suite -- [FOLDER] [--method rap|map] [--head H] [--save-heads DIR] [--cross]`
+//! `cargo run --release -p plantnav-ort --example suite -- [FOLDER] [--method rap|map] [--head H] [--save-heads DIR] [--cross] [--train-before-touch]`
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
+use plantnav::frame::SemanticClass;
 use plantnav::head::{CosineHead, RowOrigin};
 use plantnav::imprint::ImprintMethod;
 use plantnav::log_sink::NullSink;
 use plantnav::refine::GuardDecision;
 use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
-use plantnav_sim::runner::{RunOptions, run_with_model};
+use plantnav_sim::Part;
+use plantnav_sim::runner::{RunOptions, TruthCheck, run_with_model};
 use plantnav_sim::scenario::{ModelSpec, Scenario};
 
 #[derive(Parser)]
@@ -33,7 +35,11 @@ struct Args {
     /// Imprinting for every scenario (default: each scenario's own).
     #[arg(long)]
     method: Option<String>,
-    /// Start every scenario from this head instead of the shipped one.
+    /// Folder of the model to run (`plantnav_scene.onnx` and its head);
+    /// default: the shipped model in `models/`.
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))]
+    model: PathBuf,
+    /// Start every scenario from this head instead of the model's own.
     #[arg(long)]
     head: Option<PathBuf>,
     /// Save each scenario's refined head here as `<scenario>.head.json`.
@@ -42,12 +48,17 @@ struct Args {
     /// Then run every scenario from the union of all the saved heads.
     #[arg(long)]
     cross: bool,
+    /// Train every refinement on the frames from before the hand came
+    /// (`refine.train_before_touch`).
+    #[arg(long)]
+    train_before_touch: bool,
 }
 
 struct Suite {
     files: Vec<PathBuf>,
     model: OrtSceneModel,
     method: Option<ImprintMethod>,
+    train_before_touch: bool,
 }
 
 impl Suite {
@@ -63,6 +74,7 @@ impl Suite {
             let method = match &mut scenario.spec.model {
                 ModelSpec::Network(n) => {
                     n.refine.method = self.method.unwrap_or(n.refine.method);
+                    n.refine.train_before_touch |= self.train_before_touch;
                     n.refine.method.name()
                 }
                 ModelSpec::Oracle(_) => "oracle",
@@ -81,8 +93,7 @@ impl Suite {
                 count(|g| matches!(g, GuardDecision::Rejected { .. }))
             );
             let ignored: Vec<String> = r.touches_ignored.iter().map(|(why, n)| format!("{why:?} {n}")).collect();
-            let collateral =
-                r.refine_checks.last().map_or("-".to_string(), |c| format!("{:.1}", c.obstacle_as_plant * 100.0));
+            let collateral = r.refine_checks.last().map_or("-".to_string(), collateral_by_part);
             let failures = r.failures(&scenario);
             all_hold &= failures.is_empty();
             println!(
@@ -135,10 +146,10 @@ fn run(args: Args) -> Result<bool, String> {
         Some("map") => Some(ImprintMethod::Map),
         Some(other) => return Err(format!("--method {other}: expected rap or map")),
     };
-    let shipped = ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
+    let shipped = ModelFiles::in_dir(&args.model);
     let model = OrtSceneModel::load(&OrtConfig::new(&shipped.onnx)).map_err(|e| e.to_string())?;
     let base = CosineHead::load(args.head.as_ref().unwrap_or(&shipped.head)).map_err(|e| e.to_string())?;
-    let mut suite = Suite { files, model, method };
+    let mut suite = Suite { files, model, method, train_before_touch: args.train_before_touch };
     let scratch = tempfile::tempdir().map_err(|e| e.to_string())?;
     let saved = args.save_heads.clone().or_else(|| args.cross.then(|| scratch.path().to_path_buf()));
     let mut all_hold = suite.table(&base, saved.as_deref())?;
@@ -158,4 +169,16 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// The share of artificial-object pixels called plant on the last touch
+/// frame, with the parts above 0.5 % named (e.g. `12.6 (person 30.1)`).
+fn collateral_by_part(c: &TruthCheck) -> String {
+    let named: Vec<String> = Part::ALL
+        .iter()
+        .filter(|p| p.class() == SemanticClass::ArtificialObject)
+        .filter_map(|&p| c.part(p).filter(|&s| s > 0.005).map(|s| format!("{} {:.1}", p.name(), s * 100.0)))
+        .collect();
+    let total = format!("{:.1}", c.obstacle_as_plant * 100.0);
+    if named.is_empty() { total } else { format!("{total} ({})", named.join(", ")) }
 }

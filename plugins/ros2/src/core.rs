@@ -440,6 +440,7 @@ fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
                 TouchIgnoredReason::NothingTouched => "nothing_touched",
                 TouchIgnoredReason::KnownStructure => "known_structure",
                 TouchIgnoredReason::LooksLikeObject => "looks_like_object",
+                TouchIgnoredReason::NoCleanView => "no_clean_view",
             },
         }),
         NavEvent::FrameDropped { .. } => return None,
