@@ -194,24 +194,31 @@ fn sphere_query_is_exact() {
 
 #[test]
 fn pixels_without_a_return_clear_only_beyond_the_near_limit() {
-    let with_box = SyntheticScene::ground_only().with_box(block(SemanticClass::ArtificialObject, 0.0));
-    let face = Point3::new(2.0, 0.0, 0.3);
-    let run = |no_return_clearing: [f64; 2]| {
+    // A crate taller than the camera (0.6 m): its upper face is seen by
+    // rays above the horizon, which find no return once it has gone.
+    let tall = LabelledBox::new([2.0, -0.4, 0.0], [2.3, 0.4, 1.2], SemanticClass::ArtificialObject, 0.0);
+    let with_box = SyntheticScene::ground_only().with_box(tall);
+    let face = Point3::new(2.0, 0.0, 0.75);
+    let run = |no_return_clearing: [f64; 2], blind: bool| {
         let mut map = VoxelMap::new(VoxelMapConfig { no_return_clearing, ..Default::default() }).unwrap();
         for i in 0..10 {
             map.integrate(&frame(&with_box, f64::from(i))).unwrap();
         }
         assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty());
-        // The box has gone and the camera sees open space: no return anywhere.
+        // The crate has gone: the floor returns, the space above does not.
         for i in 10..40 {
             let mut f = frame(&SyntheticScene::ground_only(), f64::from(i));
-            f.depth = plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap();
+            if blind {
+                // Or nothing returns at all: something right in front of the lens.
+                f.depth = plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap();
+            }
             map.integrate(&f).unwrap();
         }
         map.voxels_in_sphere(&face, 0.04).unwrap().is_empty()
     };
-    assert!(run([0.8, 4.0]), "open space clears where the box stood");
-    assert!(!run([0.0, 0.0]), "disabled: no return clears nothing");
-    assert!(!run([2.5, 4.0]), "nothing nearer than the near limit is cleared");
+    assert!(run([0.8, 4.0], false), "open space clears where the crate stood");
+    assert!(!run([0.0, 0.0], false), "disabled: no return clears nothing");
+    assert!(!run([2.5, 4.0], false), "nothing nearer than the near limit is cleared");
+    assert!(!run([0.8, 4.0], true), "a frame without returns is a blind sensor, not open space");
     assert!(VoxelMap::new(VoxelMapConfig { no_return_clearing: [2.0, 1.0], ..Default::default() }).is_err());
 }

@@ -26,6 +26,9 @@ struct Args {
     /// Support (image, mask) pairs.
     #[arg(long, default_value_t = 5)]
     support: usize,
+    /// Collateral frames (every kind of real obstacle in view).
+    #[arg(long, default_value_t = 10)]
+    collateral_frames: usize,
     /// Seed of the set.
     #[arg(long, default_value_t = 3)]
     seed: u64,
@@ -60,6 +63,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         set: EvalSetConfig {
             test_frames: args.test_frames,
             support_pairs: args.support,
+            collateral_frames: args.collateral_frames,
             seed: args.seed,
             ..Default::default()
         },

@@ -25,7 +25,8 @@ use plantnav::imprint::{ImprintMethod, ImprintPair, imprint, masked_average};
 use plantnav::refine::{MaskMode, RefineConfig, training_mask};
 use plantnav::scene_model::{RgbImage, SceneModel, SceneOutput};
 use plantnav::touch::coverage;
-use plantnav_sim::evaluation::{EvalSet, EvalSetConfig, mask_plant_share};
+use plantnav_sim::Part;
+use plantnav_sim::evaluation::{EvalSet, EvalSetConfig, TestFrame, mask_plant_share};
 use serde::{Deserialize, Serialize};
 
 use plantnav_ort::{OrtConfig, OrtSceneModel, STRIDE};
@@ -169,6 +170,25 @@ pub struct ModelResult {
     /// winning row (the paper's rule with one row per class) instead of the
     /// most probable class (the library's rule: each class sums its rows).
     pub rap_by_row: ClassScores,
+    /// Which kinds of real obstacle each head calls plant, on the collateral frames.
+    pub collateral: Collateral,
+}
+
+/// Per kind of real obstacle (`Part::name`), the share of its pixels a
+/// head calls plant on the collateral frames.
+pub type PartShares = std::collections::BTreeMap<String, f64>;
+
+/// [`PartShares`] of the base head and of the imprinted ones.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Collateral {
+    /// Pixels of each kind over all collateral frames.
+    pub pixels: std::collections::BTreeMap<String, u64>,
+    /// The base head.
+    pub before: PartShares,
+    /// Imprinted from the noisy masks: WI-MAP, then WI-RAP.
+    pub noisy: [PartShares; 2],
+    /// Imprinted from the clean masks: WI-MAP, then WI-RAP.
+    pub clean: [PartShares; 2],
 }
 
 /// One MD epoch, as `md_baseline.py` reports it.
@@ -358,6 +378,30 @@ fn score_by(
     Ok(m.scores())
 }
 
+/// The artificial parts.
+fn obstacle_parts() -> impl Iterator<Item = Part> {
+    Part::ALL.into_iter().filter(|p| p.class() == SemanticClass::ArtificialObject)
+}
+
+/// Per kind of real obstacle, the share of its pixels (full resolution,
+/// the 1/4 map read by nearest) that `head` calls plant.
+fn part_shares(head: &CosineHead, outs: &[SceneOutput], frames: &[TestFrame], set: &EvalSet) -> PartShares {
+    let (mut plant, mut total) = ([0u64; Part::ALL.len()], [0u64; Part::ALL.len()]);
+    for (out, frame) in outs.iter().zip(frames) {
+        let full = upsample_nearest(&classes(head, out), out.features.width(), STRIDE, set.width, set.height);
+        for (&part, &class) in frame.part.iter().zip(&full) {
+            if let Some(j) = Some(part as usize).filter(|&j| j < Part::ALL.len()) {
+                total[j] += 1;
+                plant[j] += u64::from(class == SemanticClass::Plant as u8);
+            }
+        }
+    }
+    obstacle_parts()
+        .filter(|p| total[p.index() as usize] > 0)
+        .map(|p| (p.name().to_string(), plant[p.index() as usize] as f64 / total[p.index() as usize] as f64))
+        .collect()
+}
+
 /// `head` with one row imprinted by `method` from the support outputs and
 /// their interaction masks, as [`plantnav::refine::Refiner`] adds it (no
 /// guard: the paper's comparison has none).
@@ -435,8 +479,18 @@ fn evaluate_model(entry: &ModelEntry, set: &EvalSet, threads: usize) -> Result<M
     let Loaded { mut model, head } = load(entry, threads)?;
     let tests: Vec<&[[u8; 3]]> = set.test.iter().map(|t| t.rgb.as_slice()).collect();
     let supports: Vec<&[[u8; 3]]> = set.support.iter().map(|s| s.rgb.as_slice()).collect();
+    let collaterals: Vec<&[[u8; 3]]> = set.collateral.iter().map(|t| t.rgb.as_slice()).collect();
     let test_outs = infer_all(&mut model, set, &tests)?;
     let support_outs = infer_all(&mut model, set, &supports)?;
+    let collateral_outs = infer_all(&mut model, set, &collaterals)?;
+    let shares = |h: &CosineHead| part_shares(h, &collateral_outs, &set.collateral, set);
+    let mut collateral = Collateral { before: shares(&head), ..Default::default() };
+    for frame in &set.collateral {
+        for p in obstacle_parts() {
+            let n = frame.part.iter().filter(|&&x| x == p.index()).count() as u64;
+            *collateral.pixels.entry(p.name().to_string()).or_default() += n;
+        }
+    }
     let before = score(&head, &test_outs, set)?;
     let mut conditions = Vec::new();
     let mut weights = [0.0; 2];
@@ -450,9 +504,16 @@ fn evaluate_model(entry: &ModelEntry, set: &EvalSet, threads: usize) -> Result<M
         if !clean {
             spill_weight = spill_shares(&support_outs, &masks, set)?;
         }
-        let map = score(&imprinted_head(&head, ImprintMethod::Map, &support_outs, &masks)?, &test_outs, set)?;
+        let map_head = imprinted_head(&head, ImprintMethod::Map, &support_outs, &masks)?;
+        let map = score(&map_head, &test_outs, set)?;
         let rap_head = imprinted_head(&head, ImprintMethod::Rap, &support_outs, &masks)?;
         let rap = score(&rap_head, &test_outs, set)?;
+        let by_part = [shares(&map_head), shares(&rap_head)];
+        if clean {
+            collateral.clean = by_part;
+        } else {
+            collateral.noisy = by_part;
+        }
         if !clean {
             rap_by_row = score_by(&rap_head, &test_outs, set, classes_by_row)?;
         }
@@ -466,6 +527,7 @@ fn evaluate_model(entry: &ModelEntry, set: &EvalSet, threads: usize) -> Result<M
         training_weight: weights,
         spill_weight,
         rap_by_row,
+        collateral,
     })
 }
 
@@ -670,6 +732,7 @@ pub fn evaluate(options: &EvalOptions, progress: &mut dyn FnMut(&str)) -> Result
 
 /// The number of steps [`evaluate`] reports to `progress`.
 pub fn progress_steps(options: &EvalOptions) -> u64 {
-    (options.set.test_frames + options.set.support_pairs + options.models.len() + 1) as u64
+    (options.set.test_frames + options.set.support_pairs + options.set.collateral_frames + options.models.len() + 1)
+        as u64
         + u64::from(options.python.is_some())
 }

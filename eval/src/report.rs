@@ -162,6 +162,64 @@ fn recall_precision(out: &mut String, r: &EvalResults, main: &ModelResult) -> Re
     )
 }
 
+/// The issue's bound on collateral: points a refinement may add to any
+/// kind of real obstacle called plant.
+const COLLATERAL_BOUND_POINTS: f64 = 2.0;
+
+fn collateral(out: &mut String, r: &EvalResults, main: &ModelResult) -> Result<(), std::fmt::Error> {
+    let c = &main.collateral;
+    let parts: Vec<&String> = c.before.keys().collect();
+    writeln!(out, "## Collateral — real obstacles called plant, per kind (%)\n")?;
+    writeln!(
+        out,
+        "{} collateral frames (seed {}): a row end overgrown by the flowering variety seen from the cross \
+         aisle, with a box, a shelf, a pot, a pipe and a person beside it, scored by the base head and by \
+         the rows imprinted above (without the refiner's guard); pixels: {}.\n",
+        r.set.collateral_frames,
+        r.set.seed,
+        parts.iter().map(|p| format!("{p} {}", c.pixels.get(*p).copied().unwrap_or(0))).collect::<Vec<_>>().join(", ")
+    )?;
+    let names: Vec<&str> = parts.iter().map(|p| p.as_str()).collect();
+    writeln!(out, "| head | {} |", names.join(" | "))?;
+    writeln!(out, "|---|{}", "---|".repeat(parts.len()))?;
+    let row = |sh: &crate::PartShares| -> Vec<f64> {
+        parts.iter().map(|p| sh.get(*p).copied().unwrap_or(0.0) * 100.0).collect()
+    };
+    let heads = [
+        ("Before", &c.before),
+        ("WI-MAP, noisy masks", &c.noisy[0]),
+        ("WI-RAP, noisy masks", &c.noisy[1]),
+        ("WI-MAP, clean masks", &c.clean[0]),
+        ("WI-RAP, clean masks", &c.clean[1]),
+    ];
+    for (name, sh) in heads {
+        writeln!(out, "| {name} | {} |", cells(&row(sh)))?;
+    }
+    let before = row(&c.before);
+    let against = |sh: &crate::PartShares| -> String {
+        let rise: Vec<(&str, f64)> =
+            names.iter().zip(row(sh).iter().zip(&before)).map(|(n, (a, b))| (*n, a - b)).collect();
+        let over: Vec<String> = rise
+            .iter()
+            .filter(|(_, d)| *d > COLLATERAL_BOUND_POINTS)
+            .map(|(n, d)| format!("{n} {}", signed(*d)))
+            .collect();
+        let all = rise.iter().map(|(n, d)| format!("{n} {}", signed(*d))).collect::<Vec<_>>().join(", ");
+        if over.is_empty() {
+            format!("{all}: every kind within {COLLATERAL_BOUND_POINTS} points")
+        } else {
+            format!("{all}: over the bound of {COLLATERAL_BOUND_POINTS} points, {}", over.join(", "))
+        }
+    };
+    writeln!(
+        out,
+        "\nWI-RAP against Before, in points. Noisy masks: {}. Clean masks: {}. The masks' spill (the \
+         hand and arm of whoever touches) is what a row carries onto people.\n",
+        against(&c.noisy[1]),
+        against(&c.clean[1])
+    )
+}
+
 fn table_ii(out: &mut String, r: &EvalResults) -> Result<(), std::fmt::Error> {
     writeln!(out, "## Table II — cost of one refinement\n")?;
     writeln!(out, "{}.\n", r.machine)?;
@@ -336,6 +394,7 @@ fn document(r: &EvalResults, plot: Option<&str>) -> Result<String, std::fmt::Err
     writeln!(out)?;
     table_i(&mut out, r, main)?;
     recall_precision(&mut out, r, main)?;
+    collateral(&mut out, r, main)?;
     table_ii(&mut out, r)?;
     table_iii(&mut out, r)?;
     if let Some(plot) = plot {

@@ -11,7 +11,7 @@ use plantnav_sim::evaluation::EvalSetConfig;
 
 fn options(work: &Path) -> EvalOptions {
     EvalOptions {
-        set: EvalSetConfig { test_frames: 3, support_pairs: 3, ..Default::default() },
+        set: EvalSetConfig { test_frames: 3, support_pairs: 3, collateral_frames: 2, ..Default::default() },
         models: vec![ModelEntry::for_margin(0.0), ModelEntry::for_margin(0.1)],
         main_margin: 0.1,
         work_dir: work.to_path_buf(),
@@ -53,6 +53,14 @@ fn the_reduced_evaluation_runs_end_to_end() {
     // imprinted from them must find more of the plants.
     assert!(main.noisy.rap.iou[0] > main.before.iou[0], "{:?} vs {:?}", main.noisy.rap.iou, main.before.iou);
     assert!(main.noisy.rap.recall[0] > main.before.recall[0]);
+    // Every kind of real obstacle is scored, before and after, as shares.
+    let c = &main.collateral;
+    for part in ["box", "shelf", "pot", "pipe", "person"] {
+        assert!(c.pixels[part] > 0, "{part} not in the collateral frames");
+        for shares in [&c.before, &c.noisy[0], &c.noisy[1], &c.clean[0], &c.clean[1]] {
+            assert!((0.0..=1.0).contains(&shares[part]), "{part}: {shares:?}");
+        }
+    }
     // The noisy masks spill; the clean ones do not.
     assert!(r.masks.noisy_plant_share < 0.95 && r.masks.clean_pixels > 0.0, "{:?}", r.masks);
 
@@ -74,7 +82,9 @@ fn the_reduced_evaluation_runs_end_to_end() {
     let report = work.path().join("docs/EVALUATION.md");
     write_report(&r, &work.path().join("results.json"), &report, opts.python.as_deref()).unwrap();
     let text = std::fs::read_to_string(&report).unwrap();
-    for heading in ["## Table I", "## Table II", "## Table III", "evaluation_iou.png", "WI-RAP", "MD (best epoch"] {
+    for heading in
+        ["## Table I", "## Table II", "## Table III", "## Collateral", "evaluation_iou.png", "WI-RAP", "MD (best epoch"]
+    {
         assert!(text.contains(heading), "report lacks {heading}");
     }
     let png = image::open(work.path().join("docs/evaluation_iou.png")).unwrap();
@@ -103,7 +113,7 @@ fn the_main_margin_must_be_among_the_models() {
 fn a_broken_python_is_a_clear_error() {
     let work = tempfile::tempdir().unwrap();
     let mut opts = options(work.path());
-    opts.set = EvalSetConfig { test_frames: 1, support_pairs: 1, ..Default::default() };
+    opts.set = EvalSetConfig { test_frames: 1, support_pairs: 1, collateral_frames: 1, ..Default::default() };
     opts.models = vec![ModelEntry::for_margin(0.1)];
     opts.python = Some("/nonexistent/python".into());
     let e = evaluate(&opts, &mut |_| ()).unwrap_err();

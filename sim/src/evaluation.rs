@@ -44,6 +44,10 @@ pub struct EvalSetConfig {
     pub test_frames: usize,
     /// Support (image, mask) pairs, one touch each.
     pub support_pairs: usize,
+    /// Collateral frames: a row end overgrown by the unfamiliar variety
+    /// with one of every kind of real obstacle beside it (a box, a shelf,
+    /// a pot, a pipe, a person), to see which kinds a new row claims.
+    pub collateral_frames: usize,
     /// Frames per touch whose interaction masks are OR-ed.
     pub touch_frames: usize,
     /// Seed (the training set uses 1, the model card's held-out set 2).
@@ -71,6 +75,7 @@ impl Default for EvalSetConfig {
             hfov_deg: 87.0,
             test_frames: 15,
             support_pairs: 5,
+            collateral_frames: 10,
             touch_frames: 5,
             seed: 3,
             noise: SensorNoise { depth_sigma_at_1m: 0.005, ..SensorNoise::default() },
@@ -90,6 +95,8 @@ pub struct TestFrame {
     pub rgb: Vec<[u8; 3]>,
     /// Ground-truth class per pixel (`SemanticClass as u8`, 255 = nothing).
     pub labels: Vec<u8>,
+    /// Ground-truth part per pixel (index into [`Part::ALL`], 255 = ground or nothing).
+    pub part: Vec<u8>,
 }
 
 /// A support pair: the last touch frame and its masks.
@@ -118,6 +125,8 @@ pub struct EvalSet {
     pub test: Vec<TestFrame>,
     /// Support pairs.
     pub support: Vec<SupportPair>,
+    /// Collateral frames (every kind of real obstacle in view).
+    pub collateral: Vec<TestFrame>,
 }
 
 /// Share of a mask's pixels that ground truth calls plant, and its size.
@@ -248,7 +257,67 @@ impl EvalSetConfig {
         let (spec, rig, lighting) = row_end_scene(&mut rng, self.intrinsics()?);
         let renderer = Renderer { noise: self.noise, lighting, seed: rng.random() };
         let f = renderer.render(&spec.build()?, &rig, index);
-        Ok(TestFrame { rgb: f.rgb, labels: f.labels })
+        Ok(TestFrame { rgb: f.rgb, labels: f.labels, part: f.part })
+    }
+
+    /// Collateral frame `index`: a row end overgrown by the unfamiliar
+    /// variety, seen from the cross aisle, with a box, a shelf, a pot, a
+    /// pipe and a person standing beside it in random order.
+    pub fn collateral_frame(&self, index: u64) -> Result<TestFrame, SimError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xc0_11a7 ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let length = rng.random_range(3.0..5.0);
+        let row = |y: f64, overgrown: bool, rng: &mut ChaCha8Rng| RowSpec {
+            from: [0.0, y],
+            to: [length, y],
+            spacing: rng.random_range(0.4..0.6),
+            height: rng.random_range(0.8..1.3),
+            leaf_reach: rng.random_range(0.3..0.55),
+            variety: Variety::Common,
+            end_overgrowth: if overgrown { rng.random_range(0.5..1.0) } else { 0.0 },
+            end_variety: overgrown.then_some(Variety::Flowering),
+        };
+        let rows = vec![row(-1.0, false, &mut rng), row(0.0, true, &mut rng), row(1.0, false, &mut rng)];
+        // One of each kind on a line across the view, beside the overgrowth.
+        let mut slots = [-1.6, -0.8, 0.8, 1.6, 2.4];
+        for i in (1..slots.len()).rev() {
+            slots.swap(i, rng.random_range(0..=i));
+        }
+        let x = |rng: &mut ChaCha8Rng| length + rng.random_range(0.6..1.2);
+        let mut objects = vec![
+            ObjectSpec::Box {
+                at: [x(&mut rng), slots[0]],
+                size: [0.4, 0.4, 0.6],
+                yaw_deg: rng.random_range(0.0..90.0),
+            },
+            ObjectSpec::Shelf {
+                at: [x(&mut rng), slots[1]],
+                size: [0.6, 0.4, 1.0],
+                yaw_deg: rng.random_range(0.0..90.0),
+            },
+            ObjectSpec::Pot { at: [x(&mut rng), slots[2]] },
+            ObjectSpec::Person { at: [x(&mut rng), slots[3]] },
+        ];
+        let pipe_x = x(&mut rng);
+        let (y0, y1) = (slots[4] - 0.4, slots[4] + 0.4);
+        objects.push(ObjectSpec::Pipe { from: [pipe_x, y0, 0.3], to: [pipe_x, y1, 0.3], radius: 0.05 });
+        let spec = WorldSpec {
+            seed: rng.random(),
+            ground: if rng.random::<bool>() { GroundKind::Concrete } else { GroundKind::Soil },
+            rows,
+            objects,
+        };
+        let camera = Point3::new(length + rng.random_range(3.0..3.6), rng.random_range(-0.3..0.6), 0.7);
+        let yaw = std::f64::consts::PI + rng.random_range(-0.2..0.2);
+        let rig = CameraRig { intrinsics: self.intrinsics()?, t_map_camera: optical_pose(camera, yaw, 0.25) };
+        let lighting = Lighting {
+            sun_direction: [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.3..1.0)],
+            sun: rng.random_range(0.55..0.85),
+            ambient: rng.random_range(0.25..0.4),
+            ..Lighting::default()
+        };
+        let renderer = Renderer { noise: self.noise, lighting, seed: rng.random() };
+        let f = renderer.render(&spec.build()?, &rig, index);
+        Ok(TestFrame { rgb: f.rgb, labels: f.labels, part: f.part })
     }
 
     /// Support pair `index`: a touch on a flowering plant part, sensed as
@@ -373,16 +442,22 @@ impl EvalSetConfig {
             support.push(self.support_pair(i)?);
             progress();
         }
-        Ok(EvalSet { width: self.width, height: self.height, test, support })
+        let mut collateral = Vec::new();
+        for i in 0..self.collateral_frames as u64 {
+            collateral.push(self.collateral_frame(i)?);
+            progress();
+        }
+        Ok(EvalSet { width: self.width, height: self.height, test, support, collateral })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::world::Part;
 
     fn small() -> EvalSetConfig {
-        EvalSetConfig { test_frames: 1, support_pairs: 3, touch_frames: 3, ..Default::default() }
+        EvalSetConfig { test_frames: 1, support_pairs: 3, touch_frames: 3, collateral_frames: 2, ..Default::default() }
     }
 
     #[test]
@@ -408,6 +483,13 @@ mod tests {
         // The test frame shows plants (the flowering overgrowth among them) and ground.
         for c in [SemanticClass::Plant as u8, SemanticClass::Ground as u8] {
             assert!(a.test[0].labels.contains(&c), "class {c} missing");
+        }
+        // Every collateral frame shows every kind of real obstacle.
+        for f in &a.collateral {
+            for p in [Part::Box, Part::Shelf, Part::Pot, Part::Pipe, Part::Person] {
+                let n = f.part.iter().filter(|&&x| x == p.index()).count();
+                assert!(n > 100, "{p:?}: {n} pixels");
+            }
         }
     }
 

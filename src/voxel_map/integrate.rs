@@ -108,6 +108,19 @@ pub(super) fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, mar
 /// surface that returns elsewhere is a hole, not open space.
 const NO_RETURN_WINDOW: u32 = 2;
 
+/// Frames with a smaller share of pixels with a return clear nothing by
+/// `no_return_clearing`.
+const MIN_RETURN_SHARE: f64 = 0.5;
+
+/// Whether the ray through camera point `p_c` meets the floor (z = 0)
+/// within `far` of the camera: there a missing return means something
+/// hides the floor (too near to measure, or absorbing), not open space.
+fn meets_floor(t: &nalgebra::Isometry3<f64>, p_c: &Point3<f64>, far: f64) -> bool {
+    let dir = t.rotation * p_c.coords.normalize();
+    let height = t.translation.vector.z;
+    dir.z < 0.0 && height / -dir.z < far
+}
+
 fn no_return_around(depth: &crate::camera::DepthImage, col: u32, row: u32) -> bool {
     let (w, h) = (depth.width(), depth.height());
     let rows = row.saturating_sub(NO_RETURN_WINDOW)..=(row + NO_RETURN_WINDOW).min(h - 1);
@@ -167,6 +180,14 @@ impl VoxelMap {
         let k = &frame.intrinsics;
         depth_edges(&frame.depth, cfg.depth_edge_threshold, cfg.depth_edge_margin, &mut scratch.edges);
         let [near, far] = cfg.no_return_clearing;
+        // A frame mostly without returns is a sensor that sees nothing
+        // (something right in front of the lens), not open space.
+        let returns = frame.depth.data().iter().filter(|v| crate::camera::is_valid_depth(**v)).count();
+        let (near, far) = if (returns as f64) < MIN_RETURN_SHARE * frame.depth.data().len() as f64 {
+            (0.0, 0.0)
+        } else {
+            (near, far)
+        };
         // Rays of pixels without a return (see `no_return_clearing`), apart from the others.
         let (mut nr_t_end, mut nr_ends) = (Vec::new(), Vec::new());
         for row in 0..k.height {
@@ -179,8 +200,8 @@ impl VoxelMap {
                     continue;
                 }
                 let Some(z) = frame.depth.get(col, row) else {
-                    if far > near && no_return_around(&frame.depth, col, row) {
-                        let p_c = k.back_project_pixel(col, row, 1.0);
+                    let p_c = k.back_project_pixel(col, row, 1.0);
+                    if far > near && no_return_around(&frame.depth, col, row) && !meets_floor(&t, &p_c, far) {
                         let z = far / p_c.coords.norm();
                         let end = t * k.back_project_pixel(col, row, z);
                         let e = [end.x / s, end.y / s, end.z / s];
@@ -308,8 +329,21 @@ impl VoxelMap {
 
 #[cfg(test)]
 mod tests {
-    use super::depth_edges;
-    use crate::camera::DepthImage;
+    use super::{depth_edges, meets_floor};
+    use crate::camera::{DepthImage, optical_pose};
+    use nalgebra::Point3;
+
+    #[test]
+    fn rays_below_the_horizon_meet_the_floor() {
+        // A camera 0.6 m up, pitched 20 degrees down: its centre ray meets
+        // the floor 1.75 m away; a ray 30 degrees higher never does.
+        let t = optical_pose(Point3::new(0.0, 0.0, 0.6), 0.0, 20f64.to_radians());
+        let centre = Point3::new(0.0, 0.0, 1.0);
+        assert!(meets_floor(&t, &centre, 4.0));
+        assert!(!meets_floor(&t, &centre, 1.5), "beyond far");
+        let up = Point3::new(0.0, -(30f64.to_radians()).tan(), 1.0);
+        assert!(!meets_floor(&t, &up, 4.0));
+    }
 
     #[test]
     fn a_step_is_an_edge_and_a_slope_is_not() {

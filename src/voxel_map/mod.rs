@@ -114,7 +114,11 @@ pub struct VoxelMapConfig {
     /// clears where a person stood once the camera sees past them into
     /// open space; voxels nearer than `near` are never cleared this way,
     /// because a depth camera also reports no return for what is too
-    /// close. `[0, 0]` (default) disables it.
+    /// close. Nor is a pixel whose ray would meet the floor (z = 0) within
+    /// `far`, where a missing return means something hides the floor, nor
+    /// any pixel of a frame with returns on fewer than half its pixels (a
+    /// blind sensor: something right in front of the lens). `[0, 0]`
+    /// (default) disables it.
     pub no_return_clearing: [f64; 2],
     /// Occupancy, class and traversability update parameters.
     pub sensor: SensorModel,
