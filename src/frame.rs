@@ -255,6 +255,11 @@ pub struct Frame {
     pub semantics: SemanticImage,
     /// Capture time, seconds (any monotonic clock shared with the robot).
     pub stamp: f64,
+    /// Per depth pixel, whether a person detector sees a person there
+    /// (`None`: no detector). A person's returns fill the map like any
+    /// others but carry no class evidence: their voxels are lethal while
+    /// the person is seen there and then revert to what else the map saw.
+    pub people: Option<Vec<bool>>,
 }
 
 impl Frame {
@@ -267,7 +272,18 @@ impl Frame {
         if !self.stamp.is_finite() {
             return Err(CameraError::NonFinitePose { name: "stamp" }.into());
         }
+        if let Some(p) = &self.people {
+            let expected = self.depth.data().len();
+            if p.len() != expected {
+                return Err(FrameError::BufferSize { what: "people", len: p.len(), expected });
+            }
+        }
         self.semantics.stride_from(self.depth.width(), self.depth.height())
+    }
+
+    /// Whether depth pixel `i` (row-major) shows a detected person.
+    pub fn is_person(&self, i: usize) -> bool {
+        self.people.as_ref().is_some_and(|p| p[i])
     }
 }
 

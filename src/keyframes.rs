@@ -26,12 +26,19 @@ pub struct Keyframe {
     pub t_map_camera: Isometry3<f64>,
     /// Capture time, seconds.
     pub stamp: f64,
+    /// Per depth pixel, whether a person detector sees a person there;
+    /// `None` where no detector runs. People are never plant: their pixels
+    /// are fused as artificial objects and left out of training masks.
+    pub people: Option<Vec<bool>>,
 }
 
 impl Keyframe {
     /// Bytes held on the heap.
     pub fn heap_bytes(&self) -> usize {
-        self.output.features.heap_bytes() + self.output.traversability.len() * 4 + self.depth.data().len() * 4
+        self.output.features.heap_bytes()
+            + self.output.traversability.len() * 4
+            + self.depth.data().len() * 4
+            + self.people.as_ref().map_or(0, Vec::len)
     }
 }
 

@@ -322,7 +322,25 @@ pub fn frame_for(head: &CosineHead, k: &Keyframe) -> Result<Frame, HeadError> {
         t_map_camera: k.t_map_camera,
         semantics: head.semantic_image(&k.output)?,
         stamp: k.stamp,
+        people: k.people.clone(),
     })
+}
+
+/// Pixels around a detected person that training masks leave out too:
+/// colour and depth are registered only to a few pixels, and a detector's
+/// mask misses the edges.
+const PERSON_MARGIN_PX: u32 = 3;
+
+/// `mask` without the pixels within [`PERSON_MARGIN_PX`] of a person in `k`.
+fn without_people(mask: &[bool], k: &Keyframe) -> Vec<bool> {
+    let Some(people) = &k.people else { return mask.to_vec() };
+    let (w, h) = (k.depth.width() as i64, k.depth.height() as i64);
+    let m = i64::from(PERSON_MARGIN_PX);
+    let near_person = |c: i64, r: i64| {
+        ((r - m).max(0)..=(r + m).min(h - 1))
+            .any(|rr| ((c - m).max(0)..=(c + m).min(w - 1)).any(|cc| people[(rr * w + cc) as usize]))
+    };
+    mask.iter().enumerate().map(|(i, &x)| x && !near_person(i as i64 % w, i as i64 / w)).collect()
 }
 
 /// A pixel whose fused traversability is below this is not passable
@@ -519,7 +537,7 @@ impl Refiner {
                     &self.head,
                     &o.features,
                     Some(&o.traversability),
-                    if own_masks { &t.mask } else { &union },
+                    &without_people(if own_masks { &t.mask } else { &union }, k),
                     (w, h),
                     self.config.mask_mode,
                 );

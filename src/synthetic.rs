@@ -30,6 +30,20 @@ impl LabelledBox {
         Self { min: min.into(), max: max.into(), class, traversability }
     }
 
+    /// Per depth pixel, whether its point lies in the box (1 cm of slack):
+    /// a person detector's mask when the box stands for a person.
+    pub fn mask_of(&self, depth: &DepthImage, k: &PinholeIntrinsics, t_map_camera: &Isometry3<f64>) -> Vec<bool> {
+        let w = depth.width();
+        (0..w * depth.height())
+            .map(|i| {
+                depth.get(i % w, i / w).is_some_and(|z| {
+                    let p = t_map_camera * k.back_project_pixel(i % w, i / w, z);
+                    (0..3).all(|a| p[a] >= self.min[a] - 0.01 && p[a] <= self.max[a] + 0.01)
+                })
+            })
+            .collect()
+    }
+
     /// Ray parameter of the first intersection (slab method), if any, with `t > 0`.
     fn intersect(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<f64> {
         let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
@@ -147,6 +161,7 @@ impl SyntheticScene {
             t_map_camera: *t_map_camera,
             semantics: sem,
             stamp,
+            people: None,
         })
     }
 }
@@ -207,6 +222,7 @@ impl SyntheticScene {
             intrinsics: *k,
             t_map_camera: *t_map_camera,
             stamp,
+            people: None,
         })
     }
 }

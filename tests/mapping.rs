@@ -222,3 +222,57 @@ fn pixels_without_a_return_clear_only_beyond_the_near_limit() {
     assert!(!run([0.8, 4.0], true), "a frame without returns is a blind sensor, not open space");
     assert!(VoxelMap::new(VoxelMapConfig { no_return_clearing: [2.0, 1.0], ..Default::default() }).is_err());
 }
+
+/// `f` with every pixel whose return lies inside `b` marked as a person.
+fn with_person_in(mut f: plantnav::frame::Frame, b: &LabelledBox) -> plantnav::frame::Frame {
+    f.people = Some(b.mask_of(&f.depth, &f.intrinsics, &f.t_map_camera));
+    f
+}
+
+#[test]
+fn a_detected_person_is_lethal_and_leaves_no_class_behind() {
+    // A person standing in traversable leaves: while the detector sees
+    // them the cell is lethal (even where the head says passable plant);
+    // once the map has seen the leaves for `person_memory_s` without them,
+    // the cell is the leaves' again. The person's pixels never taught the
+    // leaves a class.
+    let leaves = block(SemanticClass::Plant, 0.9);
+    let scene = SyntheticScene::ground_only().with_box(leaves);
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    let mut cm = plant_only_costmap();
+    for i in 0..5 {
+        map.integrate(&frame(&scene, f64::from(i))).unwrap();
+    }
+    cm.update(&mut map);
+    let passable = PlantLayerConfig::default().passable_cost;
+    assert_eq!(cm.master().cost_at(2.02, 0.0), Some(passable));
+    for i in 5..10 {
+        map.integrate(&with_person_in(frame(&scene, f64::from(i) * 0.2 + 4.0), &leaves)).unwrap();
+    }
+    cm.update(&mut map);
+    assert_eq!(cm.master().cost_at(2.02, 0.0), Some(LETHAL_OBSTACLE), "a person is there");
+    for i in 0..4 {
+        map.integrate(&frame(&scene, 6.0 + f64::from(i) * 0.5)).unwrap();
+    }
+    cm.update(&mut map);
+    assert_eq!(cm.master().cost_at(2.02, 0.0), Some(passable), "the leaves again, 1.5 s after the person");
+}
+
+#[test]
+fn where_only_a_person_was_seen_is_lethal_and_a_bad_people_mask_is_an_error() {
+    // Nothing but a detected person ever returned from these voxels: they
+    // carry no class at all (the head's "passable plant" for those pixels
+    // is not fused), so the cell is lethal.
+    let person = block(SemanticClass::Plant, 0.9);
+    let scene = SyntheticScene::ground_only().with_box(person);
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    for i in 0..5 {
+        map.integrate(&with_person_in(frame(&scene, f64::from(i)), &person)).unwrap();
+    }
+    let mut cm = plant_only_costmap();
+    cm.update(&mut map);
+    assert_eq!(cm.master().cost_at(2.02, 0.0), Some(LETHAL_OBSTACLE));
+    let mut short = frame(&scene, 9.0);
+    short.people = Some(vec![true; 3]);
+    assert!(map.integrate(&short).is_err(), "a people mask of the wrong size is an error");
+}

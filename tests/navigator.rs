@@ -8,7 +8,7 @@
 
 use nalgebra::{Isometry3, Point2, Point3};
 use plantnav::camera::{PinholeIntrinsics, optical_pose};
-use plantnav::costmap::LETHAL_OBSTACLE;
+use plantnav::costmap::{LETHAL_OBSTACLE, PlantLayer};
 use plantnav::frame::SemanticClass;
 use plantnav::keyframes::Keyframe;
 use plantnav::navigator::{
@@ -307,4 +307,42 @@ fn reset_and_the_head_round_trip() {
     nav.plan().unwrap();
     s.touch(&mut nav, 1.0);
     assert_eq!(plantnav::head::CosineHead::load(&out).unwrap().imprinted_rows(), 1);
+}
+
+#[test]
+fn a_person_in_the_way_is_never_named_nor_touched() {
+    // A person detector sees someone standing in the leaves: those cells
+    // block as "a person", are not named for touching, and a hand on
+    // them marks nothing (the person's own voxels are never the plant).
+    let s = row_end();
+    let mut nav = s.navigator(3);
+    let standing = LabelledBox::new([1.99, -0.51, 0.0], [2.31, 0.51, 0.5], SemanticClass::ArtificialObject, 0.0);
+    let person = |k: &mut Keyframe| k.people = Some(standing.mask_of(&k.depth, &k.intrinsics, &k.t_map_camera));
+    for i in 3..8 {
+        let stamp = f64::from(i) * DT;
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+        let mut k = s.keyframe(stamp);
+        person(&mut k);
+        nav.observe_output(k).unwrap();
+    }
+    // The leaves' cell blocks because of the person in it.
+    let layer = PlantLayer::new(config().costmap.plant_layer);
+    let g = *nav.costmap().geometry();
+    let (i, j) = g.world_to_cell(LEAVES.0, LEAVES.1).unwrap();
+    assert!(lethal(&nav, LEAVES.0, LEAVES.1));
+    assert!(layer.explain_cell(nav.voxel_map(), &g, i, j).person > 0, "no person voxels in the leaves' cell");
+    let planned = nav.plan().unwrap();
+    let [NavEvent::Stuck(stuck)] = planned.events.as_slice() else { panic!("{:?}", planned.events) };
+    // No cell with a person in it is named for touching.
+    for p in stuck.touch_points() {
+        let (i, j) = g.world_to_cell(p[0], p[1]).unwrap();
+        assert_eq!(layer.explain_cell(nav.voxel_map(), &g, i, j).person, 0, "{p:?}: a person is named to touch");
+    }
+    let stamp = 8.0 * DT;
+    nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+    let mut k = s.keyframe(stamp);
+    person(&mut k);
+    nav.observe_output(k).unwrap();
+    let e = nav.hand(&s.hand(), stamp).unwrap();
+    assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NothingTouched, .. })), "{e:?}");
 }

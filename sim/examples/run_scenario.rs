@@ -28,7 +28,7 @@ struct Args {
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     let options =
-        RunOptions { output_dir: Some(args.out), max_steps: args.max_steps, trace: args.trace, head_out: None };
+        RunOptions { output_dir: Some(args.out), max_steps: args.max_steps, trace: args.trace, ..Default::default() };
     match run_file(&args.scenario, &options) {
         Ok((scenario, report)) => {
             print!("{report}");

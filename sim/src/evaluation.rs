@@ -215,7 +215,14 @@ fn fused(frames: &[(DepthImage, Isometry3<f64>)], k: &PinholeIntrinsics) -> Resu
     for (i, (depth, pose)) in frames.iter().enumerate() {
         let semantics =
             SemanticImage::uniform(k.width / 4, k.height / 4, SemanticClass::Ground, 0.5, 0.5).map_err(|e| err(&e))?;
-        let frame = Frame { depth: depth.clone(), intrinsics: *k, t_map_camera: *pose, semantics, stamp: i as f64 };
+        let frame = Frame {
+            depth: depth.clone(),
+            intrinsics: *k,
+            t_map_camera: *pose,
+            semantics,
+            stamp: i as f64,
+            people: None,
+        };
         map.integrate(&frame).map_err(|e| err(&e))?;
     }
     Ok(map)

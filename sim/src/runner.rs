@@ -34,7 +34,7 @@ use crate::render::{CameraRig, RenderedFrame, Renderer};
 pub use crate::report::{Report, StageTimings, TruthCheck, check_against_truth};
 use crate::robot::{Robot, follow};
 use crate::scenario::{ModelSpec, NAMED_DISTANCE, Scenario};
-use crate::{ObjectSpec, SimError, World};
+use crate::{ObjectSpec, Part, SimError, World};
 pub use plantnav::navigator::StuckReason;
 
 /// How to run.
@@ -48,6 +48,10 @@ pub struct RunOptions {
     pub trace: bool,
     /// Save the refined head here (atomically) after every refinement.
     pub head_out: Option<PathBuf>,
+    /// Give the navigator a person detector's mask with every frame (the
+    /// rendered person pixels). Off by default, like the ROS 2 node, which
+    /// subscribes to no detector yet.
+    pub person_detector: bool,
 }
 
 /// How long a stuck robot waits after the person has walked back out of
@@ -306,12 +310,14 @@ impl<'a> Run<'a> {
             Labeller::Oracle(oracle) => {
                 let semantics = oracle.predict(rendered, step as u64)?;
                 self.times[1].push(ms(clock));
-                self.nav.observe_semantics(Frame { depth, intrinsics, t_map_camera, semantics, stamp: t })?
+                let people = self.options.person_detector.then(|| people_in(rendered));
+                self.nav.observe_semantics(Frame { depth, intrinsics, t_map_camera, semantics, stamp: t, people })?
             }
             Labeller::Network(model) => {
                 let output = model.infer(&RgbImage::new(rendered.width, rendered.height, rendered.rgb.clone())?)?;
                 self.times[1].push(ms(clock));
-                self.nav.observe_output(Keyframe { output, depth, intrinsics, t_map_camera, stamp: t })?
+                let people = self.options.person_detector.then(|| people_in(rendered));
+                self.nav.observe_output(Keyframe { output, depth, intrinsics, t_map_camera, stamp: t, people })?
             }
         };
         // The simulator's frames are well formed: a dropped one is a bug.
@@ -641,4 +647,12 @@ pub fn write_labels_png(path: &Path, f: &RenderedFrame) -> Result<PathBuf, SimEr
         })
     });
     save_png(path, &img)
+}
+
+/// What a person detector reports for a rendered frame: the pixels that
+/// show a person (the simulator's part labels; a real detector's mask also
+/// misses some and adds some, which the navigator does not rely on).
+fn people_in(rendered: &RenderedFrame) -> Vec<bool> {
+    let person = Part::Person.index();
+    rendered.part.iter().map(|&p| p == person).collect()
 }

@@ -36,6 +36,9 @@ pub struct PlantLayerConfig {
     /// a single stray return (a flying pixel, a noisy depth) cannot close
     /// an aisle. Real surfaces collect several returns per frame.
     pub min_hits: u32,
+    /// A voxel where a detected person was seen is lethal until the map
+    /// has seen it this long without them, seconds (see `Frame::people`).
+    pub person_memory_s: f64,
 }
 
 impl Default for PlantLayerConfig {
@@ -47,6 +50,7 @@ impl Default for PlantLayerConfig {
             passable_cost: 50,
             traversable_threshold: 0.5,
             min_hits: 2,
+            person_memory_s: 1.0,
         }
     }
 }
@@ -66,6 +70,9 @@ impl PlantLayerConfig {
         if !(0.0..=1.0).contains(&self.traversable_threshold) {
             return Err(format!("traversable_threshold = {} must be in [0, 1]", self.traversable_threshold));
         }
+        if !(self.person_memory_s.is_finite() && self.person_memory_s >= 0.0) {
+            return Err(format!("person_memory_s = {} must be finite and >= 0", self.person_memory_s));
+        }
         Ok(())
     }
 }
@@ -79,6 +86,8 @@ pub struct CellEvidence {
     pub untraversable_plant: usize,
     /// The lowest fused traversability among those (1 when none).
     pub min_traversability: f64,
+    /// Voxels where a detected person was seen (lethal whatever their class).
+    pub person: usize,
     /// Traversable plant voxels.
     pub passable_plant: usize,
     /// Ground voxels and voxels below the ground clearance.
@@ -124,8 +133,10 @@ impl PlantLayer {
     /// What makes one cell cost what it does: the counted voxels by verdict.
     pub fn explain_cell(&self, map: &VoxelMap, g: &CostmapGeometry, i: u32, j: u32) -> CellEvidence {
         let mut e = CellEvidence { min_traversability: 1.0, ..Default::default() };
+        let memory = self.config.person_memory_s;
         self.for_each_counted_voxel(map, g, (i, j), |key, v, c| {
             match (c, v.class()) {
+                (LETHAL_OBSTACLE, _) if v.shows_person(memory) => e.person += 1,
                 (LETHAL_OBSTACLE, SemanticClass::Plant) => {
                     e.untraversable_plant += 1;
                     e.min_traversability = e.min_traversability.min(v.traversability());
@@ -173,6 +184,8 @@ impl PlantLayer {
                     }
                     let c = if zc < self.config.ground_clearance {
                         FREE_SPACE
+                    } else if v.shows_person(self.config.person_memory_s) {
+                        LETHAL_OBSTACLE
                     } else {
                         match v.class() {
                             SemanticClass::Ground => FREE_SPACE,

@@ -133,6 +133,9 @@ pub struct SensorFrame {
     pub t_map_camera: Isometry3<f64>,
     /// Capture time, seconds.
     pub stamp: f64,
+    /// Per pixel, whether a person detector sees a person there (`None`
+    /// without one); see [`Keyframe::people`].
+    pub people: Option<Vec<bool>>,
 }
 
 /// Why the robot is stuck.
@@ -172,6 +175,12 @@ pub enum BlockingCause {
     },
     /// Not lethal itself: the inflation around lethal cells nearby.
     Inflation,
+    /// A person the detector sees (or saw less than
+    /// `plant_layer.person_memory_s` ago): never to be touched.
+    Person {
+        /// Voxels where the person was seen.
+        voxels: usize,
+    },
 }
 
 impl BlockingCause {
@@ -193,6 +202,7 @@ impl std::fmt::Display for BlockingCause {
             }
             BlockingCause::TouchRefused { voxels } => write!(f, "{voxels} voxels a touch did not free"),
             BlockingCause::Inflation => write!(f, "inflation of lethal cells nearby"),
+            BlockingCause::Person { voxels } => write!(f, "{voxels} voxels where a person is"),
         }
     }
 }
@@ -337,6 +347,8 @@ pub struct Navigator<'s> {
     /// The first and the latest stamp of the hand keypoints seen without a
     /// gap: what the map held before the first is what the hand touches.
     hand_seen: Option<(f64, f64)>,
+    /// Whether the last stuck report named a cell a touch can free.
+    touch_could_help: bool,
     path: Option<crate::planner::Path>,
     last_stamp: Option<f64>,
 }
@@ -410,6 +422,7 @@ impl<'s> Navigator<'s> {
             stuck: None,
             blocked_since: None,
             hand_seen: None,
+            touch_could_help: false,
             path: None,
             last_stamp: None,
             config,
@@ -532,8 +545,8 @@ impl<'s> Navigator<'s> {
             Ok(o) => o,
             Err(e) => return Ok(dropped(frame.stamp, &e)),
         };
-        let SensorFrame { depth, intrinsics, t_map_camera, stamp, .. } = frame;
-        self.observe_output(Keyframe { output, depth, intrinsics, t_map_camera, stamp })
+        let SensorFrame { depth, intrinsics, t_map_camera, stamp, people, .. } = frame;
+        self.observe_output(Keyframe { output, depth, intrinsics, t_map_camera, stamp, people })
     }
 
     /// One frame whose scene-model output is already computed: labelled by
@@ -542,6 +555,10 @@ impl<'s> Navigator<'s> {
         let stamp = keyframe.stamp;
         if let Some(reason) = self.stale(stamp) {
             return Ok(dropped(stamp, &reason));
+        }
+        if let Some(p) = keyframe.people.as_ref().filter(|p| p.len() != keyframe.depth.data().len()) {
+            let (w, h) = (keyframe.depth.width(), keyframe.depth.height());
+            return Ok(dropped(stamp, &format!("people mask of {} pixels for a {w}x{h} depth image", p.len())));
         }
         let refiner = self.refiner.as_mut().ok_or(NavigatorError::NoHead)?;
         let head = refiner.head();
@@ -646,7 +663,12 @@ impl<'s> Navigator<'s> {
             }
             PlanOutcome::Blocked(b) => {
                 self.path = None;
-                if self.stuck.is_none() {
+                // Reported stuck with nothing a touch could free (a person
+                // in the way, say): say so again once a touch can help.
+                let again = self.stuck.is_some()
+                    && !self.touch_could_help
+                    && b.blocking_cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable());
+                if self.stuck.is_none() || again {
                     events.push(self.raise_stuck(StuckReason::NoPath, &b.blocking_cells, time));
                 }
             }
@@ -682,6 +704,7 @@ impl<'s> Navigator<'s> {
             }
         }
         let report = self.stuck_report(reason, cells, time);
+        self.touch_could_help = report.causes.iter().any(BlockingCause::touchable);
         self.sink.event(EventLevel::Warning, &describe_stuck(&report));
         NavEvent::Stuck(report)
     }
@@ -718,6 +741,9 @@ impl<'s> Navigator<'s> {
         }
         let layer = PlantLayer::new(self.config.costmap.plant_layer);
         let e = layer.explain_cell(&self.map, costmap.geometry(), i, j);
+        if e.person > 0 {
+            return BlockingCause::Person { voxels: e.person };
+        }
         if e.lethal_keys.iter().any(|k| self.map.get(*k).is_some_and(|v| v.interacted.is_some())) {
             return BlockingCause::TouchRefused { voxels: e.lethal_keys.len() };
         }
@@ -788,7 +814,11 @@ impl<'s> Navigator<'s> {
         let floor = self.config.costmap.plant_layer.ground_clearance;
         let mut keys = reach.voxels(&self.map, refiner.config().touch.radius)?;
         keys.retain(|&key| {
-            let held = self.map.get(key).is_some_and(|v| v.created < since && v.occupancy() > occupied);
+            let memory = self.config.costmap.plant_layer.person_memory_s;
+            let held = self
+                .map
+                .get(key)
+                .is_some_and(|v| v.created < since && v.occupancy() > occupied && !v.shows_person(memory));
             held && self.map.centre_of(key).z >= floor
         });
         if keys.is_empty() {
@@ -810,14 +840,22 @@ impl<'s> Navigator<'s> {
         let report = match refiner.refine(&mut self.map) {
             Ok(r) => r,
             Err(RefineError::Imprint(ImprintError::EmptyMask(_))) => {
+                // The head calls the touched pixels plant, yet they block:
+                // their voxels hold evidence fused before the head learnt
+                // them. Relabel what the cache saw; ask again if still stuck.
+                refiner.replay(&mut self.map)?;
+                self.update_costmap();
+                self.stuck = None;
                 self.sink.event(EventLevel::Info, &format!("t {stamp:.1} s: the touched pixels are already plant"));
                 return ignored(TouchIgnoredReason::AlreadyPlant);
             }
             Err(e @ RefineError::NoCleanView) => {
+                self.stuck = None;
                 self.sink.event(EventLevel::Warning, &format!("t {stamp:.1} s: touch not imprinted: {e}"));
                 return ignored(TouchIgnoredReason::NoCleanView);
             }
             Err(e @ RefineError::LooksLikeObject { .. }) => {
+                self.stuck = None;
                 self.sink.event(EventLevel::Warning, &format!("t {stamp:.1} s: touch not imprinted: {e}"));
                 return ignored(TouchIgnoredReason::LooksLikeObject);
             }
@@ -852,8 +890,10 @@ impl<'s> Navigator<'s> {
             .filter(|(b, a)| **b == LETHAL_OBSTACLE && **a != LETHAL_OBSTACLE)
             .count();
         let path_open = self.plan_outcome().is_ok_and(|o| o.is_path());
+        // Still blocked after a refinement, with or without a row: the
+        // robot says so again, with what blocks it now.
+        self.stuck = None;
         if report.row.is_some() {
-            self.stuck = None;
             self.progress.reset();
             if let Some(path) = self.head_out.clone() {
                 self.save_head(&path)?;
@@ -961,6 +1001,7 @@ pub fn describe_stuck(e: &StuckReport) -> String {
             BlockingCause::Unobserved => "unobserved",
             BlockingCause::TouchRefused { .. } => "a touch did not free them",
             BlockingCause::Inflation => "inflation",
+            BlockingCause::Person { .. } => "a person",
         };
         match counts.iter_mut().find(|(n, _)| n == name) {
             Some((_, k)) => *k += 1,

@@ -34,7 +34,10 @@ pub struct IntegrationStats {
 pub(super) struct HitSum {
     pub(super) probs: [f32; NUM_CLASSES],
     pub(super) traversability: f32,
+    /// Returns with class evidence.
     pub(super) count: u32,
+    /// Returns of a detected person (no class evidence).
+    pub(super) people: u32,
 }
 
 /// Buffers reused from frame to frame so integration does not allocate.
@@ -221,19 +224,23 @@ impl VoxelMap {
                 let p_m = t * p_c;
                 let hit = range <= cfg.max_range;
                 if hit {
-                    let probs = frame.semantics.class_probs(col / stride, row / stride);
-                    let trav = frame.semantics.traversability(col / stride, row / stride);
                     let key = key_of([p_m.x / s, p_m.y / s, p_m.z / s]);
                     let e = scratch.hits.entry(key.pack()).or_insert(HitSum {
                         probs: [0.0; NUM_CLASSES],
                         traversability: 0.0,
                         count: 0,
+                        people: 0,
                     });
-                    for (a, b) in e.probs.iter_mut().zip(probs) {
-                        *a += b;
+                    if frame.is_person((row * k.width + col) as usize) {
+                        e.people += 1;
+                    } else {
+                        let probs = frame.semantics.class_probs(col / stride, row / stride);
+                        for (a, b) in e.probs.iter_mut().zip(probs) {
+                            *a += b;
+                        }
+                        e.traversability += frame.semantics.traversability(col / stride, row / stride);
+                        e.count += 1;
                     }
-                    e.traversability += trav;
-                    e.count += 1;
                     stats.points_inserted += 1;
                 }
                 // The clearing segment, truncated at max_ray_length.
@@ -311,13 +318,18 @@ impl VoxelMap {
         }
 
         for (&packed, h) in &scratch.hits {
-            let n = h.count as f32;
-            let mean = h.probs.map(|p| p / n);
             let v = self.voxels.entry(packed).or_insert_with(|| Voxel::unobserved(frame.stamp));
             v.fuse_occupancy(true, &cfg.sensor);
-            v.fuse_class(&mean, &cfg.sensor);
-            v.fuse_traversability(f64::from(h.traversability / n), &cfg.sensor);
-            v.hits = v.hits.saturating_add(h.count);
+            if h.count > 0 {
+                let n = h.count as f32;
+                v.fuse_class(&h.probs.map(|p| p / n), &cfg.sensor);
+                v.fuse_traversability(f64::from(h.traversability / n), &cfg.sensor);
+            }
+            if h.people > 0 {
+                v.person_seen = Some(frame.stamp);
+                v.person_hits = v.person_hits.saturating_add(h.people);
+            }
+            v.hits = v.hits.saturating_add(h.count + h.people);
             v.last_update = frame.stamp;
             self.dirty_columns.insert(VoxelKey::unpack(packed).column());
         }

@@ -26,7 +26,9 @@ impl VoxelMap {
             let mut hits: FxHashMap<u64, HitSum> = FxHashMap::default();
             for row in 0..k.height {
                 for col in 0..k.width {
-                    if edges[(row * k.width + col) as usize] {
+                    // A person's returns carry no class evidence (see `Frame::people`).
+                    let i = (row * k.width + col) as usize;
+                    if edges[i] || frame.is_person(i) {
                         continue;
                     }
                     let Some(z) = frame.depth.get(col, row) else { continue };

@@ -109,6 +109,10 @@ pub struct Voxel {
     pub created: f64,
     /// Stamp of the touch that marked this voxel, if any.
     pub interacted: Option<f64>,
+    /// Stamp of the last frame in which a detected person's return fell here.
+    pub person_seen: Option<f64>,
+    /// Of `hits`, the returns of a detected person (which carry no class evidence).
+    pub person_hits: u32,
 }
 
 impl Voxel {
@@ -122,7 +126,17 @@ impl Voxel {
             last_update: stamp,
             created: stamp,
             interacted: None,
+            person_seen: None,
+            person_hits: 0,
         }
+    }
+
+    /// Whether a person was seen here less than `memory` seconds before
+    /// the voxel's last update (while the person stands there, and until
+    /// the map has seen the place for `memory` seconds without them), or
+    /// only ever a person (no class evidence at all).
+    pub fn shows_person(&self, memory: f64) -> bool {
+        self.person_seen.is_some_and(|t| self.last_update - t <= memory) || self.hits <= self.person_hits
     }
 
     /// Fused class distribution (sums to 1).

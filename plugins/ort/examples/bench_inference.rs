@@ -77,6 +77,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             t_map_camera: rig.t_map_camera,
             semantics,
             stamp: i as f64,
+            people: None,
         };
         map.integrate(&frame)?;
         let t3 = Instant::now();

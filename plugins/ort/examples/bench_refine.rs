@@ -97,6 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             intrinsics: k,
             t_map_camera: rig.t_map_camera,
             stamp: i as f64,
+            people: None,
         };
         map.integrate(&refiner.observe(kf)?)?;
     }

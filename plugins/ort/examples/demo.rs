@@ -38,6 +38,9 @@ struct Args {
     /// Print the robot's state every step.
     #[arg(long)]
     trace: bool,
+    /// Give the navigator a person detector's mask with every frame.
+    #[arg(long)]
+    people: bool,
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -73,6 +76,7 @@ fn run(args: Args) -> Result<bool, String> {
         output_dir: Some(args.out.clone()),
         head_out: Some(head_out.clone()),
         trace: args.trace,
+        person_detector: args.people,
         ..Default::default()
     };
     let report = run_with_model(&scenario, &options, &mut NullSink, &mut model, head).map_err(|e| e.to_string())?;

@@ -9,7 +9,7 @@
 //! the head's class-sum rule the union turns at least as much into plant
 //! as any one of the heads).
 //!
-//! `cargo run --release -p plantnav-ort --example suite -- [FOLDER] [--method rap|map] [--head H] [--save-heads DIR] [--cross] [--train-before-touch]`
+//! `cargo run --release -p plantnav-ort --example suite -- [FOLDER] [--method rap|map] [--head H] [--save-heads DIR] [--cross] [--train-before-touch] [--people]`
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -52,6 +52,9 @@ struct Args {
     /// (`refine.train_before_touch`).
     #[arg(long)]
     train_before_touch: bool,
+    /// Give the navigator a person detector's mask with every frame.
+    #[arg(long)]
+    people: bool,
 }
 
 struct Suite {
@@ -59,6 +62,7 @@ struct Suite {
     model: OrtSceneModel,
     method: Option<ImprintMethod>,
     train_before_touch: bool,
+    people: bool,
 }
 
 impl Suite {
@@ -80,7 +84,7 @@ impl Suite {
                 ModelSpec::Oracle(_) => "oracle",
             };
             let head_out = save_heads.map(|d| d.join(format!("{}.head.json", scenario.spec.name)));
-            let options = RunOptions { head_out, ..Default::default() };
+            let options = RunOptions { head_out, person_detector: self.people, ..Default::default() };
             let clock = Instant::now();
             let r = run_with_model(&scenario, &options, &mut NullSink, &mut self.model, head.clone())
                 .map_err(|e| format!("{}: {e}", file.display()))?;
@@ -149,7 +153,7 @@ fn run(args: Args) -> Result<bool, String> {
     let shipped = ModelFiles::in_dir(&args.model);
     let model = OrtSceneModel::load(&OrtConfig::new(&shipped.onnx)).map_err(|e| e.to_string())?;
     let base = CosineHead::load(args.head.as_ref().unwrap_or(&shipped.head)).map_err(|e| e.to_string())?;
-    let mut suite = Suite { files, model, method, train_before_touch: args.train_before_touch };
+    let mut suite = Suite { files, model, method, train_before_touch: args.train_before_touch, people: args.people };
     let scratch = tempfile::tempdir().map_err(|e| e.to_string())?;
     let saved = args.save_heads.clone().or_else(|| args.cross.then(|| scratch.path().to_path_buf()));
     let mut all_hold = suite.table(&base, saved.as_deref())?;

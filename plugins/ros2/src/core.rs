@@ -326,7 +326,8 @@ impl NodeCore {
         sink.depth(&frame.depth);
         self.navigator.set_base_pose(base_pose(&frame.t_map_camera, self.mount.as_ref()), frame.stamp)?;
         let SyncedFrame { rgb, depth, t_map_camera, stamp } = frame;
-        let sensor = SensorFrame { rgb, depth, intrinsics: k, t_map_camera, stamp };
+        // No person detector is subscribed yet: people are whatever the head calls them.
+        let sensor = SensorFrame { rgb, depth, intrinsics: k, t_map_camera, stamp, people: None };
         let update = self.navigator.observe_rgbd(self.model.as_mut(), sensor)?;
         if let Some(NavEvent::FrameDropped { reason, .. }) = update.events.first() {
             return Err(FrameError::Dropped(reason.clone()));
