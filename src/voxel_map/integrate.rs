@@ -111,6 +111,11 @@ pub(super) fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, mar
 /// surface that returns elsewhere is a hole, not open space.
 const NO_RETURN_WINDOW: u32 = 2;
 
+/// What only a detected person ever returned is forgotten this long after
+/// the person was last seen there, seconds: behind leaves, no ray can clear
+/// it, and a person who is still there is seen again.
+const PERSON_DECAY_S: f64 = 3.0;
+
 /// Frames with a smaller share of pixels with a return clear nothing by
 /// `no_return_clearing`.
 const MIN_RETURN_SHARE: f64 = 0.5;
@@ -150,6 +155,26 @@ fn find_missed(
 }
 
 impl VoxelMap {
+    /// Drops the voxels only a person ever returned from whose person was
+    /// last seen more than [`PERSON_DECAY_S`] before `now`; returns how many.
+    fn forget_people(&mut self, now: f64) -> usize {
+        let (voxels, dirty) = (&mut self.voxels, &mut self.dirty_columns);
+        let before = voxels.len();
+        self.person_only.retain(|packed| {
+            let Some(v) = voxels.get(packed) else { return false };
+            if v.hits > v.person_hits {
+                return false;
+            }
+            if v.person_seen.is_some_and(|t| now - t <= PERSON_DECAY_S) {
+                return true;
+            }
+            voxels.remove(packed);
+            dirty.insert(VoxelKey::unpack(*packed).column());
+            false
+        });
+        before - voxels.len()
+    }
+
     /// Fuses one frame into the map.
     ///
     /// For every valid depth pixel at range `r` (Euclidean, from the camera):
@@ -330,10 +355,14 @@ impl VoxelMap {
                 v.person_hits = v.person_hits.saturating_add(h.people);
             }
             v.hits = v.hits.saturating_add(h.count + h.people);
+            if v.hits <= v.person_hits {
+                self.person_only.insert(packed);
+            }
             v.last_update = frame.stamp;
             self.dirty_columns.insert(VoxelKey::unpack(packed).column());
         }
         stats.voxels_hit = scratch.hits.len();
+        stats.voxels_removed += self.forget_people(frame.stamp);
         self.scratch = scratch;
         Ok(stats)
     }

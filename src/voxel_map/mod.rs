@@ -179,6 +179,8 @@ pub struct VoxelMap {
     voxels: FxHashMap<u64, Voxel>,
     dirty_columns: FxHashSet<(i32, i32)>,
     scratch: integrate::Scratch,
+    /// Voxels only a detected person ever returned from.
+    person_only: FxHashSet<u64>,
 }
 
 impl VoxelMap {
@@ -190,6 +192,7 @@ impl VoxelMap {
             voxels: FxHashMap::default(),
             dirty_columns: FxHashSet::default(),
             scratch: integrate::Scratch::default(),
+            person_only: FxHashSet::default(),
         })
     }
 
