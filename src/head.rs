@@ -135,15 +135,24 @@ pub struct PixelPrediction {
     pub traversability_sum: f32,
 }
 
+/// The most rows a head may have: every pixel of every frame compares its
+/// features with each, so a head must stay small.
+pub const MAX_ROWS: usize = 4096;
+
+/// The largest feature dimension a head may have.
+pub const MAX_DIM: usize = 4096;
+
 fn normalised(weight: &[f32]) -> Result<Vec<f32>, HeadError> {
     if weight.iter().any(|v| !v.is_finite()) {
         return Err(HeadError::Invalid("a row has a non-finite weight".into()));
     }
-    let norm = weight.iter().map(|v| v * v).sum::<f32>().sqrt();
-    if norm < 1e-6 {
+    // In f64: squares of weights near f32's range overflow f32 to infinity
+    // (every row would become zero) or underflow it to zero.
+    let norm = weight.iter().map(|&v| f64::from(v) * f64::from(v)).sum::<f64>().sqrt();
+    if norm < 1e-30 {
         return Err(HeadError::Invalid("a row has zero weight".into()));
     }
-    Ok(weight.iter().map(|v| v / norm).collect())
+    Ok(weight.iter().map(|&v| (f64::from(v) / norm) as f32).collect())
 }
 
 fn best_other_than(best: &[f32; NUM_CLASSES], class: SemanticClass) -> f32 {
@@ -171,8 +180,11 @@ impl PixelPrediction {
 impl CosineHead {
     /// A head with `scale` and base rows; every base class needs a row.
     pub fn new(dim: usize, scale: f32, rows: Vec<HeadRow>) -> Result<Self, HeadError> {
-        if dim == 0 {
-            return Err(HeadError::Invalid("dim must be > 0".into()));
+        if dim == 0 || dim > MAX_DIM {
+            return Err(HeadError::Invalid(format!("dim {dim} must be in 1..={MAX_DIM}")));
+        }
+        if rows.len() > MAX_ROWS {
+            return Err(HeadError::Invalid(format!("{} rows: at most {MAX_ROWS}", rows.len())));
         }
         if !(scale.is_finite() && scale > 0.0) {
             return Err(HeadError::Invalid(format!("scale {scale} must be finite and > 0")));
@@ -224,6 +236,9 @@ impl CosineHead {
 
     /// Appends a row (normalising its weight); returns its index.
     pub fn push_row(&mut self, mut row: HeadRow) -> Result<usize, HeadError> {
+        if self.rows.len() >= MAX_ROWS {
+            return Err(HeadError::Invalid(format!("the head has {MAX_ROWS} rows already: no more fit")));
+        }
         if row.weight.len() != self.dim {
             return Err(HeadError::DimMismatch { expected: self.dim, found: row.weight.len() });
         }

@@ -129,12 +129,22 @@ impl Default for RefineConfig {
     }
 }
 
+/// The most touch frames per imprint.
+pub const MAX_FRAMES: usize = 100;
+
+/// The most cached keyframes (each about 1 MB at 320x240, as many again pinned).
+pub const MAX_KEYFRAMES: usize = 1000;
+
 impl RefineConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<(), RefineError> {
         self.touch.validate().map_err(RefineError::Config)?;
-        if self.frames == 0 || self.keyframes == 0 {
-            return Err(RefineError::Config("frames and keyframes must be >= 1".into()));
+        // Each keyframe holds about 1 MB at 320x240: the cache must stay bounded.
+        if !(1..=MAX_FRAMES).contains(&self.frames) || !(1..=MAX_KEYFRAMES).contains(&self.keyframes) {
+            return Err(RefineError::Config(format!(
+                "frames = {} must be in 1..={MAX_FRAMES} and keyframes = {} in 1..={MAX_KEYFRAMES}",
+                self.frames, self.keyframes
+            )));
         }
         if !(0.0..=1.0).contains(&self.touched_traversability) {
             return Err(RefineError::Config(format!(

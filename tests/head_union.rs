@@ -53,3 +53,30 @@ proptest! {
         prop_assert!(!before.is_plant() || after.is_plant());
     }
 }
+
+#[test]
+fn huge_and_tiny_weights_normalise_and_oversized_heads_are_refused() {
+    use plantnav::head::MAX_ROWS;
+    // Squares of 1e30 overflow f32: the row must still be a unit vector,
+    // not zero (which would make every pixel as likely as any class).
+    for scale in [1e30f32, 1e-30] {
+        let rows = SemanticClass::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| {
+                let mut w = vec![0.0; 3];
+                w[i] = scale;
+                HeadRow::new(c, RowOrigin::Base, w)
+            })
+            .collect();
+        let head = CosineHead::new(3, 16.0, rows).unwrap();
+        for r in head.rows() {
+            let n: f32 = r.weight.iter().map(|v| v * v).sum::<f32>().sqrt();
+            assert!((n - 1.0).abs() < 1e-5, "{scale}: norm {n}");
+        }
+    }
+    let many =
+        (0..=MAX_ROWS).map(|i| HeadRow::new(SemanticClass::ALL[i % 3], RowOrigin::Base, vec![1.0, 0.0, 0.0])).collect();
+    let e = CosineHead::new(3, 16.0, many).unwrap_err();
+    assert!(e.to_string().contains("rows"), "{e}");
+}

@@ -171,6 +171,8 @@ fn refinement_needs_its_touch_frames() {
     let e = refiner.refine(&mut map).unwrap_err();
     assert!(e.to_string().contains("0 touch frames"), "{e}");
     assert!(Refiner::new(base_head(), RefineConfig { frames: 0, ..Default::default() }).is_err());
+    let e = Refiner::new(base_head(), RefineConfig { keyframes: 1_000_000_000, ..Default::default() }).unwrap_err();
+    assert!(e.to_string().contains("keyframes"), "{e}");
 }
 
 #[test]

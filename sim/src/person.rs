@@ -70,6 +70,9 @@ pub struct Person {
     named_left: usize,
 }
 
+/// The longest a person rests a hand on one part, seconds.
+pub const MAX_DWELL_S: f64 = 600.0;
+
 impl Person {
     /// A person at the start of a scenario.
     pub fn new(spec: PersonSpec) -> Result<Self, SimError> {
@@ -77,6 +80,12 @@ impl Person {
             return Err(SimError::Invalid {
                 field: "person.speed".into(),
                 message: format!("{} must be positive", spec.speed),
+            });
+        }
+        if !(spec.dwell.is_finite() && (0.0..=MAX_DWELL_S).contains(&spec.dwell)) {
+            return Err(SimError::Invalid {
+                field: "person.dwell".into(),
+                message: format!("{} must be in [0, {MAX_DWELL_S}] s", spec.dwell),
             });
         }
         if !(spec.keypoint_noise_px.is_finite() && spec.keypoint_noise_px >= 0.0) {

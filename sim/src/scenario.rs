@@ -15,6 +15,9 @@ use plantnav::navigator::{CostmapConfig, NavigatorConfig, NavigatorError, Planni
 use plantnav::progress::ProgressConfig;
 use plantnav::refine::RefineConfig;
 
+/// The longest simulated run, seconds (an hour of driving).
+pub const MAX_TIME_LIMIT_S: f64 = 3600.0;
+
 /// Where the robot starts and where it must go.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -237,20 +240,25 @@ impl Scenario {
     /// Checks everything that can be checked without running; the error names the field.
     pub fn validate(&self) -> Result<(), SimError> {
         let s = &self.spec;
-        if !(s.time_limit.is_finite() && s.time_limit > 0.0) {
-            return Err(invalid("time_limit", format!("{} must be positive", s.time_limit)));
+        if !(s.time_limit.is_finite() && s.time_limit > 0.0 && s.time_limit <= MAX_TIME_LIMIT_S) {
+            return Err(invalid("time_limit", format!("{} must be in (0, {MAX_TIME_LIMIT_S}] s", s.time_limit)));
         }
         if !(s.dt.is_finite() && s.dt > 0.0 && s.dt <= 1.0) {
             return Err(invalid("dt", format!("{} must be in (0, 1]", s.dt)));
         }
         s.robot.body.validate()?;
-        if !(s.robot.goal_tolerance.is_finite() && s.robot.goal_tolerance > 0.0) {
-            return Err(invalid("robot.goal_tolerance", "must be positive"));
+        // A tolerance as wide as the robot's reach would call any run a success.
+        if !(s.robot.goal_tolerance.is_finite() && s.robot.goal_tolerance > 0.0 && s.robot.goal_tolerance <= 1.0) {
+            return Err(invalid("robot.goal_tolerance", format!("{} must be in (0, 1] m", s.robot.goal_tolerance)));
         }
-        for (f, v) in [("robot.start", s.robot.start.to_vec()), ("robot.goal", s.robot.goal.to_vec())] {
-            if v.iter().any(|x| !x.is_finite()) {
-                return Err(invalid(f, "must be finite"));
+        let max = crate::world::MAX_EXTENT_M;
+        for (f, v) in [("robot.start", &s.robot.start[..2]), ("robot.goal", &s.robot.goal[..])] {
+            if v.iter().any(|x| !(x.is_finite() && x.abs() <= max)) {
+                return Err(invalid(f, format!("{v:?} must be finite and within {max} m of the origin")));
             }
+        }
+        if !s.robot.start[2].is_finite() {
+            return Err(invalid("robot.start", "its heading must be finite"));
         }
         if s.camera.width < 8 || s.camera.height < 8 || !(s.camera.hfov_deg > 1.0 && s.camera.hfov_deg < 170.0) {
             return Err(invalid(

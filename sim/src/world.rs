@@ -70,6 +70,18 @@ fn default_reach() -> f64 {
     0.45
 }
 
+/// Positions in a world lie within this of the origin, metres.
+pub const MAX_EXTENT_M: f64 = 1000.0;
+
+/// Sizes (of objects, rows' spacing and reach, overgrowth) are at most this, metres.
+pub const MAX_SIZE_M: f64 = 100.0;
+
+/// The lowest plant row: a plant grows out of a 0.26 m pot, metres.
+pub const MIN_ROW_HEIGHT_M: f64 = 0.35;
+
+/// The most rows and objects a world may hold.
+pub const MAX_PARTS: usize = 10_000;
+
 /// What a primitive is part of: the ground-truth kind behind its class,
 /// so that a report can say which kind of real obstacle a head gets wrong.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -258,14 +270,39 @@ impl WorldSpec {
     /// Checks sizes and counts; the error names the field.
     pub fn validate(&self) -> Result<(), SimError> {
         let bad = |field: String, message: String| Err(SimError::Invalid { field, message });
+        if self.rows.len() + self.objects.len() > MAX_PARTS {
+            return bad(
+                "rows/objects".into(),
+                format!("{} in all: at most {MAX_PARTS}", self.rows.len() + self.objects.len()),
+            );
+        }
+        // Every position within MAX_EXTENT_M of the origin, every size within MAX_SIZE_M.
+        let place = |field: String, p: &[f64]| -> Result<(), SimError> {
+            if p.iter().all(|v| v.is_finite() && v.abs() <= MAX_EXTENT_M) {
+                Ok(())
+            } else {
+                bad(field, format!("{p:?} must be finite and within {MAX_EXTENT_M} m of the origin"))
+            }
+        };
         for (i, r) in self.rows.iter().enumerate() {
+            place(format!("rows[{i}].from"), &r.from)?;
+            place(format!("rows[{i}].to"), &r.to)?;
             for (name, v) in [("spacing", r.spacing), ("height", r.height), ("leaf_reach", r.leaf_reach)] {
-                if !(v.is_finite() && v > 0.0) {
-                    return bad(format!("rows[{i}].{name}"), format!("{v} must be positive"));
+                if !(v.is_finite() && v > 0.0 && v <= MAX_SIZE_M) {
+                    return bad(format!("rows[{i}].{name}"), format!("{v} must be in (0, {MAX_SIZE_M}] m"));
                 }
             }
-            if !(r.end_overgrowth.is_finite() && r.end_overgrowth >= 0.0) {
-                return bad(format!("rows[{i}].end_overgrowth"), format!("{} must be >= 0", r.end_overgrowth));
+            if r.height < MIN_ROW_HEIGHT_M {
+                return bad(
+                    format!("rows[{i}].height"),
+                    format!("{} must be at least {MIN_ROW_HEIGHT_M} m (a plant grows out of a 0.26 m pot)", r.height),
+                );
+            }
+            if !(r.end_overgrowth.is_finite() && (0.0..=MAX_SIZE_M).contains(&r.end_overgrowth)) {
+                return bad(
+                    format!("rows[{i}].end_overgrowth"),
+                    format!("{} must be in [0, {MAX_SIZE_M}] m", r.end_overgrowth),
+                );
             }
             let len = (r.to[0] - r.from[0]).hypot(r.to[1] - r.from[1]);
             if !(len.is_finite() && len > 0.0) || len / r.spacing > 10_000.0 {
@@ -273,6 +310,17 @@ impl WorldSpec {
             }
         }
         for (i, o) in self.objects.iter().enumerate() {
+            match o {
+                ObjectSpec::Box { at, yaw_deg, .. } | ObjectSpec::Shelf { at, yaw_deg, .. } => {
+                    place(format!("objects[{i}].at"), at)?;
+                    place(format!("objects[{i}].yaw_deg"), &[*yaw_deg])?;
+                }
+                ObjectSpec::Pipe { from, to, .. } => {
+                    place(format!("objects[{i}].from"), from)?;
+                    place(format!("objects[{i}].to"), to)?;
+                }
+                ObjectSpec::Pot { at } | ObjectSpec::Person { at } => place(format!("objects[{i}].at"), at)?,
+            }
             let sizes: Vec<(&str, f64)> = match o {
                 ObjectSpec::Box { size, .. } | ObjectSpec::Shelf { size, .. } => {
                     vec![("size[0]", size[0]), ("size[1]", size[1]), ("size[2]", size[2])]
@@ -284,8 +332,8 @@ impl WorldSpec {
                 ObjectSpec::Pot { .. } | ObjectSpec::Person { .. } => vec![],
             };
             for (name, v) in sizes {
-                if !(v.is_finite() && v > 0.0) {
-                    return bad(format!("objects[{i}].{name}"), format!("{v} must be positive"));
+                if !(v.is_finite() && v > 0.0 && v <= MAX_SIZE_M) {
+                    return bad(format!("objects[{i}].{name}"), format!("{v} must be in (0, {MAX_SIZE_M}] m"));
                 }
             }
         }

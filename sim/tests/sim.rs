@@ -305,6 +305,19 @@ fn bad_scenario_files_name_the_field() {
     assert!(e.contains("world") && e.contains("missing.toml"), "{e}");
     let e = err(&|s| s.replace("time_limit = 40.0", "time_limit = -4.0"));
     assert!(e.contains("time_limit"), "{e}");
+    // Unbounded durations hung the runner; a huge goal tolerance passed any run.
+    let e = err(&|s| s.replace("time_limit = 40.0", "time_limit = 1e12"));
+    assert!(e.contains("time_limit") && e.contains("3600"), "{e}");
+    let e = err(&|s| {
+        s.replace(
+            "[robot]",
+            "[robot]
+goal_tolerance = 1e9",
+        )
+    });
+    assert!(e.contains("robot.goal_tolerance"), "{e}");
+    let e = err(&|s| s.replace("start = [0.2, 0.8, 0.0]", "start = [nan, 0.8, 0.0]"));
+    assert!(e.contains("robot.start"), "{e}");
     let e = err(&|s| s + "\n[camera]\nwidth = 0\n");
     assert!(e.contains("camera"), "{e}");
     let e = err(&|s| s.replace("goal = [8.8, 0.8]", "goal = [4.0, 0.0]"));
@@ -352,4 +365,48 @@ fn every_suite_scenario_loads_and_validates() {
         }
     }
     assert!(n >= 16, "{n} suite scenarios");
+}
+
+#[test]
+fn bad_worlds_name_the_key_instead_of_panicking() {
+    // Each of these once reached parry3d (NaN or huge positions), a
+    // negative cylinder (a row shorter than its pots) or memory (a huge
+    // overgrowth); now each is an error that names the key.
+    let row = "[[rows]]\nfrom = [0.0, 0.0]\nto = [4.0, 0.0]\n";
+    for (text, key) in [
+        ("[[objects]]\nkind = \"box\"\nat = [nan, 0.0]\nsize = [0.4, 0.4, 0.4]\n", "objects[0].at"),
+        ("[[objects]]\nkind = \"box\"\nat = [1e12, 0.0]\nsize = [0.4, 0.4, 0.4]\n", "objects[0].at"),
+        ("[[objects]]\nkind = \"box\"\nat = [1.0, 0.0]\nsize = [0.4, 0.4, 0.4]\nyaw_deg = inf\n", "objects[0].yaw_deg"),
+        ("[[objects]]\nkind = \"person\"\nat = [nan, 0.0]\n", "objects[0].at"),
+        (
+            "[[objects]]\nkind = \"pipe\"\nfrom = [0.0, 0.0, 0.1]\nto = [inf, 0.0, 0.1]\nradius = 0.05\n",
+            "objects[0].to",
+        ),
+        (&format!("{row}height = 0.1\n"), "rows[0].height"),
+        (&format!("{row}end_overgrowth = 1e6\n"), "rows[0].end_overgrowth"),
+        ("[[rows]]\nfrom = [nan, 0.0]\nto = [4.0, 0.0]\n", "rows[0].from"),
+    ] {
+        let spec: WorldSpec = toml::from_str(text).unwrap();
+        let e = spec.build().unwrap_err();
+        assert!(e.to_string().contains(key), "{text:?}: {e}");
+    }
+}
+
+#[test]
+fn a_person_who_would_never_let_go_is_an_error() {
+    let spec = |dwell: f64| PersonSpec {
+        start: [0.0, 0.0],
+        walk: Vec::new(),
+        touch: vec![[1.0, 0.0, 0.5]],
+        speed: 1.0,
+        dwell,
+        wait_for_stuck: false,
+        touch_named: 0,
+        keypoint_noise_px: 1.0,
+    };
+    for dwell in [f64::NAN, 1e12, -1.0] {
+        let e = Person::new(spec(dwell)).err().unwrap();
+        assert!(e.to_string().contains("person.dwell"), "{dwell}: {e}");
+    }
+    assert!(Person::new(spec(5.0)).is_ok());
 }
