@@ -262,6 +262,18 @@ pub enum TouchIgnoredReason {
     NoCleanView,
 }
 
+impl TouchIgnoredReason {
+    /// Whether the touch ended a refinement attempt that added no row (its
+    /// touch frames are used up and the stuck state is open again, so a
+    /// driver plans at once, as after [`NavEvent::Refined`]).
+    pub fn ended_an_attempt(self) -> bool {
+        matches!(
+            self,
+            TouchIgnoredReason::AlreadyPlant | TouchIgnoredReason::LooksLikeObject | TouchIgnoredReason::NoCleanView
+        )
+    }
+}
+
 /// One refinement attempt and what it did to the costmap.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Refinement {

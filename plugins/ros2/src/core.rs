@@ -365,6 +365,12 @@ impl NodeCore {
                 events.extend(self.plan(stamp, out));
                 self.publish(stamp, events, out);
             }
+            // An attempt that added no row: the robot says again what blocks it.
+            Ok(Some(e @ NavEvent::TouchIgnored { reason, .. })) if reason.ended_an_attempt() => {
+                let mut events = vec![e];
+                events.extend(self.plan(stamp, out));
+                self.publish(stamp, events, out);
+            }
             Ok(Some(e)) => out.extend(event_message(&e, stamp)),
             Ok(None) => {}
             Err(e) => self.drop_input(&e, out),
