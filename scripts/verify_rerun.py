@@ -1,11 +1,11 @@
 """Checks a plantnav Rerun recording with Rerun's own tools.
 
-Usage: python3 scripts/verify_rerun.py FILE.rrd STEPS [REFINEMENTS]
+Usage: python3 scripts/verify_rerun.py FILE.rrd STEPS [REFINEMENTS [REPLAYS]]
 Runs `rerun rrd verify` (and checks its text: it exits 0 on files that are
 no RRD at all) and `rerun rrd stats`, then reads the file back with
 rerun.experimental.RrdReader and asserts the entity paths and row counts a
-run of STEPS steps (with REFINEMENTS refinement attempts, default 0) must
-have. Prints `N passed, N failed`; exits 1 on any
+run of STEPS steps (with REFINEMENTS refinement attempts and REPLAYS
+replays after touches already plant, default 0) must have. Prints `N passed, N failed`; exits 1 on any
 failure.
 """
 
@@ -19,6 +19,7 @@ import rerun.experimental as rrx
 def main() -> int:
     path, steps = sys.argv[1], int(sys.argv[2])
     refinements = int(sys.argv[3]) if len(sys.argv) > 3 else 0
+    replays = int(sys.argv[4]) if len(sys.argv) > 4 else 0
     passed, failed = 0, 0
 
     def check(ok: bool, what: str) -> None:
@@ -51,9 +52,10 @@ def main() -> int:
                  "/world/robot/footprint", "/timings/render", "/timings/fuse", "/timings/plan"]
     for entity in per_frame:
         check(rows.get(entity, 0) == steps, f"{entity}: {rows.get(entity, 0)} rows, expected {steps}")
-    # The costmap once per frame, and once more after each refinement's replay.
+    # The costmap once per frame, and once more after each replay (a
+    # refinement's, or a touch already plant's).
     for entity in ["/costmap", "/world/costmap"]:
-        want = steps + refinements
+        want = steps + refinements + replays
         check(rows.get(entity, 0) == want, f"{entity}: {rows.get(entity, 0)} rows, expected {want}")
     check(rows.get("/events", 0) >= 1, "no stuck event in /events")
     check(sum(1 for e in rows if e.startswith("/world/voxels/")) >= 3, "fewer than 3 voxel tiles")
