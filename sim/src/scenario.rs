@@ -15,6 +15,11 @@ use plantnav::navigator::{CostmapConfig, NavigatorConfig, NavigatorError, Planni
 use plantnav::progress::ProgressConfig;
 use plantnav::refine::RefineConfig;
 
+/// The smallest and largest camera side, pixels (40000x40000 ran out of memory).
+pub const MIN_CAMERA_PX: u32 = 8;
+/// See [`MIN_CAMERA_PX`].
+pub const MAX_CAMERA_PX: u32 = 4096;
+
 /// The longest simulated run, seconds (an hour of driving).
 pub const MAX_TIME_LIMIT_S: f64 = 3600.0;
 
@@ -260,10 +265,17 @@ impl Scenario {
         if !s.robot.start[2].is_finite() {
             return Err(invalid("robot.start", "its heading must be finite"));
         }
-        if s.camera.width < 8 || s.camera.height < 8 || !(s.camera.hfov_deg > 1.0 && s.camera.hfov_deg < 170.0) {
+        let sizes = MIN_CAMERA_PX..=MAX_CAMERA_PX;
+        if !sizes.contains(&s.camera.width)
+            || !sizes.contains(&s.camera.height)
+            || !(s.camera.hfov_deg > 1.0 && s.camera.hfov_deg < 170.0)
+        {
             return Err(invalid(
                 "camera",
-                format!("{}x{} at {} deg is not a usable camera", s.camera.width, s.camera.height, s.camera.hfov_deg),
+                format!(
+                    "{}x{} at {} deg is not a usable camera (sides {MIN_CAMERA_PX}..={MAX_CAMERA_PX} px, field of view 1..170 deg)",
+                    s.camera.width, s.camera.height, s.camera.hfov_deg
+                ),
             ));
         }
         s.noise.validate()?;

@@ -320,6 +320,8 @@ goal_tolerance = 1e9",
     assert!(e.contains("robot.start"), "{e}");
     let e = err(&|s| s + "\n[camera]\nwidth = 0\n");
     assert!(e.contains("camera"), "{e}");
+    let e = err(&|s| s + "\n[camera]\nwidth = 40000\nheight = 40000\n");
+    assert!(e.contains("camera") && e.contains("4096"), "{e}");
     let e = err(&|s| s.replace("goal = [8.8, 0.8]", "goal = [4.0, 0.0]"));
     assert!(e.contains("robot.goal") && e.contains("inside an obstacle"), "{e}");
     let e = err(&|s| s.replace("start = [0.2, 0.8, 0.0]", "start = [1.0, 0.0, 0.0]"));

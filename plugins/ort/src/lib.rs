@@ -74,6 +74,9 @@ pub enum OrtError {
         /// The head's D.
         head_dim: usize,
     },
+    /// A configuration value is out of range.
+    #[error("ONNX Runtime config: {0}")]
+    Config(String),
     /// An execution provider the configuration requires is unavailable.
     #[error("execution provider {provider}: {message}")]
     Provider {
@@ -157,6 +160,9 @@ pub struct OrtConfig {
 fn default_provider() -> ExecutionProvider {
     ExecutionProvider::Cpu
 }
+
+/// The most intra-op threads (100000 crashed ONNX Runtime).
+pub const MAX_THREADS: usize = 256;
 
 fn default_threads() -> usize {
     2
@@ -271,6 +277,9 @@ fn tensor_shape(t: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
 impl OrtSceneModel {
     /// Loads and checks the model.
     pub fn load(config: &OrtConfig) -> Result<Self, OrtError> {
+        if config.threads > MAX_THREADS {
+            return Err(OrtError::Config(format!("threads = {}: at most {MAX_THREADS}", config.threads)));
+        }
         let env = environment()?;
         let model = config.model.clone();
         if !model.is_file() {

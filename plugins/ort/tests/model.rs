@@ -101,3 +101,11 @@ fn a_missing_gpu_provider_is_an_error_unless_fallback_is_asked_for() {
     let m = OrtSceneModel::load(&config).unwrap();
     assert!(matches!(m.provider(), ExecutionProvider::Cpu | ExecutionProvider::Cuda { .. }));
 }
+
+#[test]
+fn too_many_threads_is_an_error_that_names_them() {
+    // 100000 intra-op threads crashed ONNX Runtime after a minute.
+    let config = OrtConfig { threads: 100_000, ..OrtConfig::new(shipped().onnx) };
+    let e = OrtSceneModel::load(&config).err().unwrap();
+    assert!(matches!(e, OrtError::Config(_)) && e.to_string().contains("threads"), "{e}");
+}
