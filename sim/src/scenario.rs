@@ -266,10 +266,11 @@ impl Scenario {
             return Err(invalid("robot.start", "its heading must be finite"));
         }
         let sizes = MIN_CAMERA_PX..=MAX_CAMERA_PX;
-        if !sizes.contains(&s.camera.width)
-            || !sizes.contains(&s.camera.height)
-            || !(s.camera.hfov_deg > 1.0 && s.camera.hfov_deg < 170.0)
-        {
+        let usable = sizes.contains(&s.camera.width)
+            && sizes.contains(&s.camera.height)
+            && s.camera.hfov_deg > 1.0
+            && s.camera.hfov_deg < 170.0;
+        if !usable {
             return Err(invalid(
                 "camera",
                 format!(
