@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -273,8 +274,6 @@ def events(reader, seconds):
 
 def node_stats(log_path):
     """The counts the node prints when it stops: frames, dropped, costmaps."""
-    import re
-
     with open(log_path) as f:
         m = re.search(r"stopped: NodeStats \{ frames: (\d+), dropped: (\d+), costmaps: (\d+)", f.read())
     return tuple(int(v) for v in m.groups()) if m else None
@@ -292,7 +291,10 @@ def tf_phase(args, m, frames_dir, work):
         f.write(node_config(args.repo, '[pose]\nsource = "tf"\n'))
     log_path = os.path.join(work, "node_tf.log")
     log = open(log_path, "w")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), RUST_LOG="info,rustdds=warn")
+    # The node's own default log filter (no RUST_LOG), which the log checks below are about.
+    env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
+    env["ROS_DOMAIN_ID"] = str(DOMAIN)
+    code = None
     node = subprocess.Popen([args.node, "--config", cfg], stdout=log, stderr=subprocess.STDOUT, env=env)
     try:
         peer = Peer(DOMAIN)
@@ -308,14 +310,24 @@ def tf_phase(args, m, frames_dir, work):
         last = frames[7]
         g = wait_costmap(peer.costmap, last["sec"], last["nanosec"], 60)
         check_cells("camera pose from TF (latched /tf_static + /tf): crate lethal, floor free", g, m)
-        node.send_signal(signal.SIGINT)
-        node.wait(timeout=15)
+        # SIGTERM (what systemd and launch files send) stops it as cleanly as SIGINT.
+        node.send_signal(signal.SIGTERM)
+        try:
+            code = node.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            code = None
     finally:
         if node.poll() is None:
             node.kill()
         log.close()
+    check("clean shutdown on SIGTERM", code == 0, f"exit code {code}")
     stats = node_stats(log_path)
     check("TF node processed the frames", stats is not None and stats[0] >= 7, f"frames, dropped, costmaps = {stats}")
+    with open(log_path, encoding="utf-8", errors="replace") as f:
+        text = f.read()
+    check("logs into a file carry no colour codes", "\x1b[" not in text, f"{text.count(chr(27))} escapes")
+    ort_info = [l for l in text.splitlines() if re.search(r" INFO ort\b", l)]
+    check("ONNX Runtime logs at warn by default", not ort_info, f"{len(ort_info)} INFO lines, first {ort_info[:1]}")
 
 
 def main():

@@ -202,9 +202,11 @@ impl CosineHead {
     /// Reads a head file.
     pub fn load(path: &Path) -> Result<Self, HeadError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| HeadError::Io { path: p.clone(), source })?;
-        let file: HeadFile =
-            serde_json::from_str(&text).map_err(|e| HeadError::Parse { path: p.clone(), message: e.to_string() })?;
+        let text = crate::input_file::read_text(path).map_err(|source| HeadError::Io { path: p.clone(), source })?;
+        let file: HeadFile = serde_json::from_str(&text).map_err(|e| HeadError::Parse {
+            path: p.clone(),
+            message: crate::input_file::short_message(&e.to_string()),
+        })?;
         Self::new(file.dim, file.scale, file.rows).map_err(|e| match e {
             HeadError::Invalid(m) => HeadError::Parse { path: p, message: m },
             e => e,
@@ -279,8 +281,9 @@ impl CosineHead {
         self.rows.iter().filter(|r| r.origin == RowOrigin::Imprinted).count()
     }
 
-    /// Class probabilities and the winning row for one feature vector of
-    /// length D (the caller checks D; see [`CosineHead::check_dim`]).
+    /// Class probabilities and the winning row for one L2-normalised
+    /// feature vector of length D, as a [`FeatureMap`](crate::scene_model::FeatureMap)
+    /// holds them (the caller checks D; see [`CosineHead::check_dim`]).
     pub fn predict(&self, x: &[f32]) -> PixelPrediction {
         // Two passes (max, then sum of exponentials) keep the softmax stable
         // without a buffer; the rows are few and D is small.

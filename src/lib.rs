@@ -50,6 +50,7 @@ pub mod costmap;
 pub mod frame;
 pub mod head;
 pub mod imprint;
+pub mod input_file;
 pub mod keyframes;
 pub mod log_sink;
 pub mod navigator;

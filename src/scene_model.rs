@@ -152,7 +152,8 @@ pub struct FeatureMap {
 }
 
 impl FeatureMap {
-    /// Checked constructor: sizes agree and every value is finite.
+    /// Checked constructor: sizes agree and every value is finite; each
+    /// pixel's vector is L2-normalised here.
     pub fn new(width: u32, height: u32, dim: usize, data: Vec<f32>) -> Result<Self, SceneModelError> {
         if width == 0 || height == 0 || dim == 0 {
             return Err(SceneModelError::Empty { what: "feature map", width, height });
@@ -175,6 +176,16 @@ impl FeatureMap {
                 col: (p % width as usize) as u32,
                 row: (p / width as usize) as u32,
             });
+        }
+        let mut data = data;
+        // The head's scores are cosines: a model that does not normalise
+        // (or gives huge finite values, whose squares overflow f32) would
+        // otherwise make them NaN. Norms in f64; a zero vector stays zero.
+        for v in data.chunks_exact_mut(dim) {
+            let norm = v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
+            if norm > 0.0 {
+                v.iter_mut().for_each(|x| *x = (f64::from(*x) / norm) as f32);
+            }
         }
         Ok(Self { width, height, dim, data })
     }
@@ -289,6 +300,18 @@ mod tests {
         let f = FeatureMap::from_planar(2, 1, 2, &[1.0, 0.0, 0.0, 1.0]).unwrap();
         assert_eq!(f.pixel(0), &[1.0, 0.0]);
         assert_eq!(f.pixel(1), &[0.0, 1.0]);
+    }
+
+    #[test]
+    fn features_are_normalised_even_when_their_squares_overflow() {
+        // Found by the head_json fuzz target: f32::MAX features made every
+        // class probability NaN.
+        let f = FeatureMap::new(2, 1, 2, vec![f32::MAX, -f32::MAX, 0.0, 0.0]).unwrap();
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        assert_eq!(f.pixel(0), &[s, -s]);
+        assert_eq!(f.pixel(1), &[0.0, 0.0], "a zero vector stays zero");
+        let p = crate::synthetic::toy_head().predict(&[1e-30, 0.0, 0.0, 0.0]);
+        assert!(p.probs.iter().all(|v| v.is_finite()));
     }
 
     #[test]

@@ -230,7 +230,20 @@ fn bad_settings_and_requests_name_the_problem() {
     assert!(Navigator::new(c).unwrap_err().to_string().contains("robot.footprint"));
     let mut c = config();
     c.costmap.resolution = 1e-9;
-    assert!(Navigator::new(c).unwrap_err().to_string().contains("costmap.size"));
+    assert!(Navigator::new(c).unwrap_err().to_string().contains("costmap.resolution"));
+    let mut c = config();
+    c.costmap.size = [1e6, 20.0];
+    assert!(Navigator::new(c).unwrap_err().to_string().contains("costmap.size[0]"));
+    // A NaN or negative inflation radius used to be widened to the robot's.
+    for bad in [f64::NAN, -5.0, 1e9] {
+        let mut c = config();
+        c.costmap.inflation_radius = bad;
+        let e = Navigator::new(c).unwrap_err().to_string();
+        assert!(e.contains("costmap.inflation_radius"), "{e}");
+    }
+    let mut c = config();
+    c.robot.footprint = [0.5, 1e6];
+    assert!(Navigator::new(c).unwrap_err().to_string().contains("robot.footprint"));
     let mut c = config();
     c.progress.movement_time_allowance = -1.0;
     assert!(Navigator::new(c).unwrap_err().to_string().contains("movement_time_allowance"));

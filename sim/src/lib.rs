@@ -69,3 +69,12 @@ pub enum SimError {
         reason: String,
     },
 }
+
+/// Reads a TOML file of type `T` (a scenario, a world): a regular file of
+/// bounded size, with the parser's message (which names the key) cut to a
+/// readable length.
+pub(crate) fn read_toml<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, SimError> {
+    use plantnav::input_file::{read_text, short_message};
+    let text = read_text(path).map_err(|e| SimError::Io { path: path.into(), message: e.to_string() })?;
+    toml::from_str(&text).map_err(|e| SimError::Parse { path: path.into(), message: short_message(&e.to_string()) })
+}

@@ -99,8 +99,42 @@ impl SensorNoise {
                 return bad(f, format!("{v} must be >= 0"));
             }
         }
-        if !(self.max_depth.is_finite() && self.max_depth > 0.0) {
-            return bad("max_depth", format!("{} must be positive", self.max_depth));
+        if !(self.max_depth.is_finite() && (MIN_RANGE_M..=MAX_RANGE_M).contains(&self.max_depth)) {
+            return bad("max_depth", format!("{} must be in [{MIN_RANGE_M}, {MAX_RANGE_M}] m", self.max_depth));
+        }
+        let [dx, dy] = self.registration_offset;
+        if dx.unsigned_abs() > MAX_REGISTRATION_PX || dy.unsigned_abs() > MAX_REGISTRATION_PX {
+            return bad(
+                "registration_offset",
+                format!("{:?} px: each shift must be within ±{MAX_REGISTRATION_PX} px", self.registration_offset),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Shortest and longest `max_depth`, metres: depth cameras see from tens
+/// of centimetres to tens of metres; outside that the range is a typo.
+const MIN_RANGE_M: f64 = 0.3;
+const MAX_RANGE_M: f64 = 100.0;
+/// Largest depth-to-colour shift, pixels: real misregistration is a few.
+const MAX_REGISTRATION_PX: u32 = 32;
+
+impl Lighting {
+    /// Checks that every value is finite and in range; the error names the key.
+    pub fn validate(&self) -> Result<(), crate::SimError> {
+        let bad = |f: &str, m: String| Err(crate::SimError::Invalid { field: format!("lighting.{f}"), message: m });
+        for (f, v) in [("sun", self.sun), ("ambient", self.ambient)] {
+            if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+                return bad(f, format!("{v} must be in [0, 10]"));
+            }
+        }
+        if !self.sky.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)) {
+            return bad("sky", format!("{:?} must be three values in [0, 1]", self.sky));
+        }
+        let d = self.sun_direction;
+        if !(d.iter().all(|v| v.is_finite() && v.abs() <= 1e6) && d.iter().any(|v| *v != 0.0)) {
+            return bad("sun_direction", format!("{d:?} must be a finite, non-zero direction"));
         }
         Ok(())
     }

@@ -40,21 +40,34 @@ impl Default for RobotSpec {
 }
 
 impl RobotSpec {
-    /// Checks sizes and speeds.
+    /// Checks sizes, speeds and the camera mount; the error names the key
+    /// (`robot.body.…`, as the scenario file nests it) and its range.
     pub fn validate(&self) -> Result<(), SimError> {
-        let bad = |f: &str, v: f64| {
-            Err(SimError::Invalid { field: format!("robot.{f}"), message: format!("{v} must be positive") })
-        };
-        for (f, v) in [
-            ("footprint[0]", self.footprint[0]),
-            ("footprint[1]", self.footprint[1]),
-            ("body_height", self.body_height),
-            ("max_speed", self.max_speed),
-            ("max_turn_rate", self.max_turn_rate),
+        let bad = |f: &str, m: String| Err(SimError::Invalid { field: format!("robot.body.{f}"), message: m });
+        // Upper bounds catch unit mistakes (millimetres for metres) and keep
+        // the simulated contact checks small.
+        for (f, v, max) in [
+            ("footprint[0]", self.footprint[0], 10.0),
+            ("footprint[1]", self.footprint[1], 10.0),
+            ("body_height", self.body_height, 5.0),
+            ("max_speed", self.max_speed, 5.0),
+            ("max_turn_rate", self.max_turn_rate, 10.0),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(f, v);
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return bad(f, format!("{v} must be in (0, {max}]"));
             }
+        }
+        // The contact box starts 5 cm up.
+        if self.body_height <= 0.05 {
+            return bad("body_height", format!("{} m must be above the 0.05 m ground clearance", self.body_height));
+        }
+        let c = self.camera_position;
+        if !c.iter().all(|v| v.is_finite() && v.abs() <= 5.0) {
+            return bad("camera_position", format!("{c:?} must be finite, within 5 m of the base"));
+        }
+        let p = self.camera_pitch_deg;
+        if !(p.is_finite() && (-90.0..=90.0).contains(&p)) {
+            return bad("camera_pitch_deg", format!("{p} must be in [-90, 90] degrees"));
         }
         Ok(())
     }

@@ -54,6 +54,42 @@ pub struct RunOptions {
     pub person_detector: bool,
 }
 
+impl RunOptions {
+    /// Fails before the run, not after it, when the outputs cannot be
+    /// written: the folder is made and a probe file written and removed
+    /// there, and the head's folder must exist and take a file.
+    pub fn check_outputs(&self) -> Result<(), SimError> {
+        let bad = |field: &str, path: &Path, why: String| SimError::Invalid {
+            field: field.into(),
+            message: format!("{}: {why}", path.display()),
+        };
+        let probe = |field: &str, dir: &Path| {
+            let file = dir.join(format!(".plantnav-probe-{}", std::process::id()));
+            std::fs::write(&file, b"")
+                .and_then(|_| std::fs::remove_file(&file))
+                .map_err(|e| bad(field, dir, format!("cannot write here: {e}")))
+        };
+        if let Some(dir) = &self.output_dir {
+            if dir.exists() && !dir.is_dir() {
+                return Err(bad("output_dir (--out)", dir, "is not a folder".into()));
+            }
+            std::fs::create_dir_all(dir).map_err(|e| bad("output_dir (--out)", dir, e.to_string()))?;
+            probe("output_dir (--out)", dir)?;
+        }
+        if let Some(head) = &self.head_out {
+            if head.is_dir() {
+                return Err(bad("head_out", head, "is a folder, not a file".into()));
+            }
+            let parent = head.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            if !parent.is_dir() {
+                return Err(bad("head_out", head, "its folder does not exist".into()));
+            }
+            probe("head_out", parent)?;
+        }
+        Ok(())
+    }
+}
+
 /// How long a stuck robot waits after the person has walked back out of
 /// its way before the run ends, seconds.
 const HELP_OVER_SECONDS: f64 = 4.0;
@@ -179,6 +215,7 @@ impl<'a> Run<'a> {
         labeller: Labeller<'a>,
         head: Option<CosineHead>,
     ) -> Result<(Self, World), SimError> {
+        options.check_outputs()?;
         let s = &scenario.spec;
         let world = scenario.world.build()?;
         let intrinsics = PinholeIntrinsics::from_fov(s.camera.hfov_deg.to_radians(), s.camera.width, s.camera.height)
@@ -294,12 +331,32 @@ impl<'a> Run<'a> {
         sink.rgb(rendered.width, rendered.height, &rendered.rgb);
         sink.depth(&rendered.depth);
         if step == 0 && rendered.valid_depth_fraction() < 0.01 {
-            return Err(SimError::Invalid {
-                field: "robot.body.camera_pitch_deg".into(),
-                message: "the camera looks at nothing: under 1% of its pixels have depth".into(),
-            });
+            return Err(self.blind_camera());
         }
         Ok(rendered)
+    }
+
+    /// Why the first frame has (almost) no depth, in terms of the keys that
+    /// decide it: validation bounds each of them, so what is left is a
+    /// near-certain miss of the sensor's dropout or of where it points.
+    fn blind_camera(&self) -> SimError {
+        let s = &self.scenario.spec;
+        let (field, cause) = if s.noise.missing_rate > 0.9 {
+            ("noise.missing_rate", format!("{} drops nearly every return", s.noise.missing_rate))
+        } else {
+            let b = &s.robot.body;
+            (
+                "robot.body",
+                format!(
+                    "camera_pitch_deg = {} and camera_position = {:?} point it at nothing within noise.max_depth = {} m",
+                    b.camera_pitch_deg, b.camera_position, s.noise.max_depth
+                ),
+            )
+        };
+        SimError::Invalid {
+            field: field.into(),
+            message: format!("the camera looks at nothing (under 1% of its pixels have depth): {cause}"),
+        }
     }
 
     /// Labels the frame and hands it to the navigator.

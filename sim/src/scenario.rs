@@ -228,13 +228,12 @@ impl Scenario {
 
     /// Reads a scenario and its world; errors name the file and field.
     pub fn load(path: &Path) -> Result<Self, SimError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| SimError::Io { path: path.into(), message: e.to_string() })?;
-        let spec: ScenarioSpec =
-            toml::from_str(&text).map_err(|e| SimError::Parse { path: path.into(), message: e.to_string() })?;
+        let spec: ScenarioSpec = crate::read_toml(path)?;
         let world_path = path.parent().unwrap_or(Path::new(".")).join(&spec.world);
-        if !world_path.is_file() {
-            return Err(invalid("world", format!("{} does not exist", world_path.display())));
+        if let Err(e) = plantnav::input_file::check_regular(&world_path) {
+            let why =
+                if e.kind() == std::io::ErrorKind::NotFound { "does not exist".to_string() } else { e.to_string() };
+            return Err(invalid("world", format!("{} {why}", world_path.display())));
         }
         let world = WorldSpec::load(&world_path)?;
         let s = Self { spec, world, path: path.into() };
@@ -280,6 +279,7 @@ impl Scenario {
             ));
         }
         s.noise.validate()?;
+        s.lighting.validate()?;
         match &s.model {
             ModelSpec::Oracle(o) => o.validate()?,
             ModelSpec::Network(n) => n.refine.validate().map_err(|e| invalid("model.refine", e.to_string()))?,

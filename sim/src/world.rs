@@ -262,9 +262,7 @@ fn pose_along(centre: Point3<f64>, dir: Vector3<f64>) -> Isometry3<f64> {
 impl WorldSpec {
     /// Reads a world file; errors name the file and the field.
     pub fn load(path: &Path) -> Result<Self, SimError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| SimError::Io { path: path.into(), message: e.to_string() })?;
-        toml::from_str(&text).map_err(|e| SimError::Parse { path: path.into(), message: e.to_string() })
+        crate::read_toml(path)
     }
 
     /// Checks sizes and counts; the error names the field.

@@ -327,7 +327,38 @@ goal_tolerance = 1e9",
     let e = err(&|s| s.replace("start = [0.2, 0.8, 0.0]", "start = [1.0, 0.0, 0.0]"));
     assert!(e.contains("robot.start"), "{e}");
     let e = err(&|s| s.replace("[robot]", "[robot]\nbody = { footprint = [-0.5, 0.4] }"));
-    assert!(e.contains("robot.footprint[0]"), "{e}");
+    assert!(e.contains("robot.body.footprint[0]"), "{e}");
+    // Each of these once reached parry3d, the renderer or the costmap
+    // unchecked, or was blamed on another key.
+    for (edit, key) in [
+        ("[robot]\nbody = { camera_position = [nan, 0.0, 0.6] }", "robot.body.camera_position"),
+        ("[robot]\nbody = { camera_pitch_deg = 400.0 }", "robot.body.camera_pitch_deg"),
+        ("[robot]\nbody = { body_height = 0.04 }", "robot.body.body_height"),
+        ("[robot]\nbody = { max_speed = 1e9 }", "robot.body.max_speed"),
+    ] {
+        let e = err(&|s| s.replace("[robot]", edit));
+        assert!(e.contains(key), "{edit}: {e}");
+    }
+    for (section, key) in [
+        ("[noise]\nmax_depth = 0.01", "noise.max_depth"),
+        ("[noise]\nregistration_offset = [100000, 0]", "noise.registration_offset"),
+        ("[lighting]\nsun = nan", "lighting.sun"),
+        ("[lighting]\nsun_direction = [0.0, 0.0, 0.0]", "lighting.sun_direction"),
+    ] {
+        let e = err(&|s| format!("{s}\n{section}\n"));
+        assert!(e.contains(key), "{section}: {e}");
+    }
+    for (line, key) in [
+        ("resolution = 1e-9", "costmap.resolution"),
+        ("inflation_radius = nan", "costmap.inflation_radius"),
+        ("inflation_radius = -5.0", "costmap.inflation_radius"),
+    ] {
+        let e = err(&|s| s.replace("[costmap]", &format!("[costmap]\n{line}")));
+        assert!(e.contains(key), "{line}: {e}");
+    }
+    // A NaN origin was blamed on robot.start (outside the costmap).
+    let e = err(&|s| s.replace("origin = [-1.0, -4.0]", "origin = [nan, -4.0]"));
+    assert!(e.contains("costmap.origin"), "{e}");
     // A world with a negative size.
     let dir = tempfile::tempdir().unwrap();
     let world = dir.path().join("w.toml");
@@ -347,7 +378,7 @@ fn a_camera_looking_at_nothing_is_an_error() {
     let path = dir.path().join("s.toml");
     std::fs::write(&path, text).unwrap();
     let e = run_file(&path, &RunOptions::default()).err().unwrap().to_string();
-    assert!(e.contains("camera") && e.contains("looks at nothing"), "{e}");
+    assert!(e.contains("robot.body") && e.contains("camera_pitch_deg = -80") && e.contains("looks at nothing"), "{e}");
     let _ = Point3::<f64>::origin();
 }
 
@@ -411,4 +442,34 @@ fn a_person_who_would_never_let_go_is_an_error() {
         assert!(e.to_string().contains("person.dwell"), "{dwell}: {e}");
     }
     assert!(Person::new(spec(5.0)).is_ok());
+}
+
+#[test]
+fn outputs_that_cannot_be_written_fail_before_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a_file");
+    std::fs::write(&file, "keep me").unwrap();
+    let scenario = repo("sim_scenarios/open_aisle.toml");
+    let e = run_file(&scenario, &RunOptions { output_dir: Some(file.clone()), ..Default::default() })
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("--out") && e.contains("not a folder"), "{e}");
+    let e = run_file(&scenario, &RunOptions { head_out: Some(file.join("head.json")), ..Default::default() })
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("head_out") && e.contains("folder does not exist"), "{e}");
+    let e = run_file(&scenario, &RunOptions { head_out: Some(dir.path().into()), ..Default::default() })
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("head_out") && e.contains("is a folder"), "{e}");
+    let e = run_file(&scenario, &RunOptions { output_dir: Some("/proc/plantnav_out".into()), ..Default::default() })
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("--out") && e.contains("/proc/plantnav_out"), "{e}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no probe file left behind");
 }

@@ -109,9 +109,11 @@ fn bad(path: &Path, field: &'static str, message: String) -> MapIoError {
 /// Loads a map_server YAML and its image into occupancy data.
 pub fn load_map_server(yaml_path: &Path) -> Result<OccupancyGridData, MapIoError> {
     let text =
-        std::fs::read_to_string(yaml_path).map_err(|source| MapIoError::Io { path: yaml_path.into(), source })?;
-    let y: MapServerYaml = serde_norway::from_str(&text)
-        .map_err(|e| MapIoError::Yaml { path: yaml_path.into(), message: e.to_string() })?;
+        crate::input_file::read_text(yaml_path).map_err(|source| MapIoError::Io { path: yaml_path.into(), source })?;
+    let y: MapServerYaml = serde_norway::from_str(&text).map_err(|e| MapIoError::Yaml {
+        path: yaml_path.into(),
+        message: crate::input_file::short_message(&e.to_string()),
+    })?;
     if !(0.0..=1.0).contains(&y.free_thresh)
         || !(0.0..=1.0).contains(&y.occupied_thresh)
         || y.free_thresh > y.occupied_thresh
@@ -133,6 +135,8 @@ pub fn load_map_server(yaml_path: &Path) -> Result<OccupancyGridData, MapIoError
         return Err(bad(yaml_path, "negate", format!("{} must be 0 or 1", y.negate)));
     }
     let image_path = yaml_path.parent().unwrap_or(Path::new(".")).join(&y.image);
+    crate::input_file::check_regular(&image_path)
+        .map_err(|e| MapIoError::Image { path: image_path.clone(), message: e.to_string() })?;
     let img = image::open(&image_path)
         .map_err(|e| MapIoError::Image { path: image_path.clone(), message: e.to_string() })?
         .to_luma8();

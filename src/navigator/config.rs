@@ -128,6 +128,12 @@ impl Default for NavigatorConfig {
 /// Largest costmap side, cells: a 20 km × 20 km map at 5 cm would not fit
 /// in memory, and a typo should be named rather than attempted.
 const MAX_CELLS_PER_SIDE: f64 = 20_000.0;
+/// Cell sizes that make sense for a ground robot among plants, metres:
+/// finer than 1 cm costs memory for nothing a depth camera resolves,
+/// coarser than 1 m hides every stem.
+const RESOLUTION_RANGE: std::ops::RangeInclusive<f64> = 0.01..=1.0;
+/// Largest footprint side and inflation radius, metres.
+const MAX_ROBOT_M: f64 = 10.0;
 
 fn invalid(field: &str, message: impl std::fmt::Display) -> NavigatorError {
     NavigatorError::Config { field: field.into(), message: message.to_string() }
@@ -137,12 +143,18 @@ impl NavigatorConfig {
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<(), NavigatorError> {
         let r = self.robot.footprint;
-        if !r.iter().all(|v| v.is_finite() && *v > 0.0) {
-            return Err(invalid("robot.footprint", format!("{r:?} must be two positive lengths")));
+        if !r.iter().all(|v| v.is_finite() && *v > 0.0 && *v <= MAX_ROBOT_M) {
+            return Err(invalid("robot.footprint", format!("{r:?} must be two lengths in (0, {MAX_ROBOT_M}] m")));
         }
         self.geometry()?;
         let c = &self.costmap;
         c.plant_layer.validate().map_err(|m| invalid("costmap.plant_layer", m))?;
+        // `inflation()` widens a short radius to the robot's; a NaN or a
+        // negative one is a mistake to name, not to widen.
+        let ri = c.inflation_radius;
+        if !(ri.is_finite() && (0.0..=MAX_ROBOT_M).contains(&ri)) {
+            return Err(invalid("costmap.inflation_radius", format!("{ri} must be in [0, {MAX_ROBOT_M}] m")));
+        }
         self.inflation().validate().map_err(|m| invalid("costmap.inflation_radius", m))?;
         self.planner_config().validate().map_err(|e| invalid("planner", e))?;
         self.progress.validate().map_err(|e| invalid("progress", e))?;
@@ -164,8 +176,11 @@ impl NavigatorConfig {
     /// The costmap's cells.
     pub fn geometry(&self) -> Result<CostmapGeometry, NavigatorError> {
         let c = &self.costmap;
-        if !(c.resolution.is_finite() && c.resolution > 0.0) {
-            return Err(invalid("costmap.resolution", format!("{} must be finite and > 0", c.resolution)));
+        if !(c.resolution.is_finite() && RESOLUTION_RANGE.contains(&c.resolution)) {
+            return Err(invalid(
+                "costmap.resolution",
+                format!("{} must be in [{}, {}] m", c.resolution, RESOLUTION_RANGE.start(), RESOLUTION_RANGE.end()),
+            ));
         }
         if !c.origin.iter().all(|v| v.is_finite()) {
             return Err(invalid("costmap.origin", format!("{:?} must be finite", c.origin)));

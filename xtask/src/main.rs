@@ -1,4 +1,4 @@
-//! `cargo xtask setup | demo | test`: the README's commands on a fresh machine.
+//! `cargo xtask setup | demo | test | fuzz`: the README's commands on a fresh machine.
 //!
 //! - `setup` fetches ONNX Runtime 1.31.1 from its PyPI wheel (`pip download
 //!   --no-deps`; nothing else is reachable from many robots, and `ort`'s own
@@ -13,6 +13,11 @@
 //!   through plantnav-rerun's runner and is recorded in Rerun.
 //! - `test [ARGS]` runs setup, then `cargo test --workspace [ARGS]` with
 //!   `PLANTNAV_PYTHON` naming that environment's Python.
+//! - `fuzz [SECONDS] [--target NAME]…` runs setup, then every fuzz target
+//!   for SECONDS each (default 60) in the test build's profile (no second
+//!   build); crashes land in `fuzz/crashes/`.
+//! - `soak [MINUTES]` runs setup, then the node's soak test (release
+//!   build, default 20 minutes).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -117,7 +122,25 @@ fn main() -> ExitCode {
         Some("test") => setup().and_then(|_| python_env()).and_then(|python| {
             run(cargo().args(["test", "--workspace"]).args(&args[1..]).env("PLANTNAV_PYTHON", python))
         }),
-        _ => Err("usage: cargo xtask setup | demo [ARGS] | test [ARGS]".into()),
+        Some("fuzz") => setup().and_then(|_| run(cargo().args(["run", "-p", "plantnav-fuzz", "--"]).args(&args[1..]))),
+        Some("soak") => setup().and_then(|_| {
+            let minutes = args.get(1).map_or("20", String::as_str);
+            run(cargo().args([
+                "run",
+                "--release",
+                "-p",
+                "plantnav-ros2",
+                "--example",
+                "soak",
+                "--",
+                "--minutes",
+                minutes,
+            ]))
+        }),
+        _ => Err(
+            "usage: cargo xtask setup | demo [ARGS] | test [ARGS] | fuzz [SECONDS] [--target NAME] | soak [MINUTES]"
+                .into(),
+        ),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -179,6 +179,14 @@ impl OrtConfig {
             optimization: Optimization::default(),
         }
     }
+
+    /// Checks what can be checked before loading: the thread count.
+    pub fn validate(&self) -> Result<(), OrtError> {
+        if self.threads > MAX_THREADS {
+            return Err(OrtError::Config(format!("threads = {}: at most {MAX_THREADS}", self.threads)));
+        }
+        Ok(())
+    }
 }
 
 /// The files of a trained scene model as `training/train.py` writes them
@@ -277,13 +285,11 @@ fn tensor_shape(t: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
 impl OrtSceneModel {
     /// Loads and checks the model.
     pub fn load(config: &OrtConfig) -> Result<Self, OrtError> {
-        if config.threads > MAX_THREADS {
-            return Err(OrtError::Config(format!("threads = {}: at most {MAX_THREADS}", config.threads)));
-        }
+        config.validate()?;
         let env = environment()?;
         let model = config.model.clone();
-        if !model.is_file() {
-            return Err(bad_model(&model, "file", "no such file"));
+        if let Err(e) = plantnav::input_file::check_regular(&model) {
+            return Err(bad_model(&model, "file", e.to_string()));
         }
         let runtime = |e: ort::Error| OrtError::Model(SceneModelError::Runtime(e.to_string()));
         let level = match config.optimization {

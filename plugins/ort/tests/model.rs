@@ -57,7 +57,8 @@ fn models_that_do_not_fit_are_errors() {
         ("missing_traversability.onnx", "no output `traversability`"),
         ("features_rank3.onnx", "expected float rank 4"),
         ("wrong_input_name.onnx", "expected one input `rgb`"),
-        ("no_such_model.onnx", "no such file"),
+        ("no_such_model.onnx", "No such file"),
+        (".", "is a folder"),
     ] {
         let e = OrtSceneModel::load(&OrtConfig::new(data(file))).unwrap_err();
         assert!(e.to_string().contains(want), "{file}: {e}");

@@ -98,7 +98,41 @@ fn default_tf_tolerance() -> f64 {
     0.1
 }
 
+/// Farthest a camera may sit from the base, metres: a larger mount is a
+/// unit mistake (millimetres for metres), not a robot.
+const MAX_MOUNT_M: f64 = 10.0;
+/// Longest TF tolerance, seconds.
+const MAX_TF_TOLERANCE_S: f64 = 10.0;
+
 impl PoseSource {
+    /// Checks the mount and the TF tolerance; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        match self {
+            PoseSource::PoseStamped => Ok(()),
+            PoseSource::Odometry { mount_xyz, mount_rpy } => {
+                if !mount_xyz.iter().all(|v| v.is_finite() && v.abs() <= MAX_MOUNT_M) {
+                    return Err(format!("pose.mount_xyz = {mount_xyz:?} must be finite, within {MAX_MOUNT_M} m"));
+                }
+                if !mount_rpy.iter().all(|v| v.is_finite() && v.abs() <= 2.0 * std::f64::consts::PI) {
+                    return Err(format!("pose.mount_rpy = {mount_rpy:?} must be finite radians within ±2π"));
+                }
+                Ok(())
+            }
+            PoseSource::Tf { map_frame, camera_frame, tolerance_s } => {
+                if !(tolerance_s.is_finite() && (0.0..=MAX_TF_TOLERANCE_S).contains(tolerance_s)) {
+                    return Err(format!("pose.tolerance_s = {tolerance_s} must be in [0, {MAX_TF_TOLERANCE_S}] s"));
+                }
+                if map_frame.trim().is_empty() {
+                    return Err("pose.map_frame must not be empty".into());
+                }
+                if camera_frame.as_ref().is_some_and(|f| f.trim().is_empty()) {
+                    return Err("pose.camera_frame must not be empty when given".into());
+                }
+                Ok(())
+            }
+        }
+    }
+
     /// `t_base_optical` for the odometry source.
     pub(crate) fn mount(&self) -> Option<Isometry3<f64>> {
         let PoseSource::Odometry { mount_xyz: t, mount_rpy: r } = self else { return None };
@@ -227,8 +261,9 @@ impl NodeConfig {
     /// relative to its folder.
     pub fn load(path: &Path) -> Result<Self, NodeError> {
         let bad = |m: String| NodeError::Config { path: path.display().to_string(), message: m };
-        let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
-        let mut c: NodeConfig = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let text = plantnav::input_file::read_text(path).map_err(|e| bad(e.to_string()))?;
+        let mut c: NodeConfig =
+            toml::from_str(&text).map_err(|e| bad(plantnav::input_file::short_message(&e.to_string())))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         for p in [&mut c.model.model, &mut c.head].into_iter().chain(c.known_structure.as_mut()) {
             if p.is_relative() {
@@ -238,9 +273,46 @@ impl NodeConfig {
         if let Some(r) = c.rerun.as_mut().filter(|r| !r.starts_with("rerun+") && Path::new(r.as_str()).is_relative()) {
             *r = dir.join(r.as_str()).display().to_string();
         }
-        c.sync.validate().map_err(bad)?;
-        c.navigator.validate().map_err(|e| bad(format!("navigator.{e}")))?;
+        c.validate().map_err(bad)?;
         Ok(c)
+    }
+
+    /// Checks every value that does not need a file or the network: names
+    /// and topics as ROS 2 parses them, the pose source, matching and the
+    /// navigator. The error starts with the key.
+    pub fn validate(&self) -> Result<(), String> {
+        ros2_client::NodeName::new(&self.namespace, &self.name).map_err(|e| {
+            format!(
+                "name = {:?}, namespace = {:?}: not a ROS 2 node name ({e}); a name is letters, digits and \
+                 underscores, not starting with a digit, and a namespace starts with '/'",
+                self.name, self.namespace
+            )
+        })?;
+        let t = &self.topics;
+        for (key, topic) in [
+            ("colour", &t.colour),
+            ("depth", &t.depth),
+            ("camera_info", &t.camera_info),
+            ("camera_pose", &t.camera_pose),
+            ("odometry", &t.odometry),
+            ("hand", &t.hand),
+            ("goal", &t.goal),
+            ("costmap", &t.costmap),
+            ("voxels", &t.voxels),
+            ("events", &t.events),
+            ("tf", &t.tf),
+            ("tf_static", &t.tf_static),
+        ] {
+            ros2_client::Name::parse(topic)
+                .map_err(|e| format!("topics.{key} = {topic:?}: not a ROS 2 topic name ({e})"))?;
+        }
+        if self.publish.frame_id.trim().is_empty() {
+            return Err("publish.frame_id must not be empty".into());
+        }
+        self.pose.validate()?;
+        self.sync.validate()?;
+        self.model.validate().map_err(|e| format!("model: {e}"))?;
+        self.navigator.validate().map_err(|e| format!("navigator.{e}"))
     }
 }
 

@@ -244,6 +244,35 @@ fn the_shipped_config_file_loads_and_bad_ones_are_named() {
     std::fs::write(&bad, "head = \"h.json\"\n[model]\nmodel = \"m.onnx\"\n[topicz]\n").unwrap();
     let e = NodeConfig::load(&bad).unwrap_err().to_string();
     assert!(e.contains("topicz"), "{e}");
+    // Each of these was accepted (and went wrong later) or failed with a
+    // message that did not name the key.
+    for (from, to, key) in [
+        ("name = \"plantnav\"", "name = \"plant-nav\"", "name = \"plant-nav\""),
+        ("namespace = \"/\"", "namespace = \"robot\"", "namespace = \"robot\""),
+        ("goal = \"/goal_pose\"", "goal = \"/goal pose\"", "topics.goal"),
+        ("source = \"pose_stamped\"", "source = \"tf\"\ntolerance_s = nan", "pose.tolerance_s"),
+        (
+            "source = \"pose_stamped\"",
+            "source = \"odometry\"\nmount_xyz = [0.25, 0.0, 600.0]\nmount_rpy = [0.0, 0.3, 0.0]",
+            "pose.mount_xyz",
+        ),
+        ("threads = 2", "threads = 100000", "threads = 100000"),
+        ("hand_tolerance_s = 0.05", "hand_tolerance_s = nan", "navigator.hand_tolerance_s"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        std::fs::write(&bad, text.replace(from, to).replace("../models/", &format!("{}/models/", repo().display())))
+            .unwrap();
+        let e = NodeConfig::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("bad.toml") && e.contains(key), "{to}: {e}");
+    }
+    // A folder, a device and a deeply nested file get a short, clear answer.
+    let e = NodeConfig::load(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("folder"), "{e}");
+    let e = NodeConfig::load(std::path::Path::new("/dev/zero")).unwrap_err().to_string();
+    assert!(e.contains("not a regular file"), "{e}");
+    std::fs::write(&bad, format!("a = {}", "[".repeat(100_000))).unwrap();
+    let e = NodeConfig::load(&bad).unwrap_err().to_string();
+    assert!(e.len() < 2000, "{} bytes", e.len());
     let e = NodeCore::new(
         NodeConfig::load(&repo().join("config/plantnav_node.toml"))
             .map(|mut c| {

@@ -1,6 +1,7 @@
 //! `plantnav_node --config FILE.toml [--rerun FILE.rrd | URL]`: the plantnav ROS 2 node. Runs until
-//! SIGINT or SIGTERM; `RUST_LOG` sets the log level (default `info`), and
-//! `ROS_DOMAIN_ID` the DDS domain.
+//! SIGINT or SIGTERM; `RUST_LOG` sets the log level (default `info`, with
+//! ONNX Runtime and DDS at `warn`), and `ROS_DOMAIN_ID` the DDS domain. Logs
+//! go to stderr, coloured only on a terminal.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -26,8 +27,11 @@ struct Args {
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,rustdds=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,rustdds=warn,ort=warn".into()),
         )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let args = Args::parse();
     let stop = Arc::new(AtomicBool::new(false));
