@@ -9,12 +9,13 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-# The test build's profile: every row is about an error path, and
-# `cargo xtask test` has built these already.
-cargo build --quiet -p plantnav-ort --example demo
-cargo build --quiet -p plantnav-sim --example run_scenario
-cargo build --quiet -p plantnav-ros2 --bin plantnav_node
+# The binaries `cargo xtask test` builds (every row is about an error
+# path; building one package alone would resolve features differently and
+# rebuild half the tree).
 target="${CARGO_TARGET_DIR:-target}/debug"
+for b in examples/demo examples/run_scenario plantnav_node; do
+    [ -x "$target/$b" ] || { echo "$target/$b is missing: run cargo xtask test first" >&2; exit 1; }
+done
 demo="$target/examples/demo"
 run_scenario="$target/examples/run_scenario"
 node="$target/plantnav_node"
@@ -60,6 +61,7 @@ oa=sim_scenarios/open_aisle.toml
 demo_s=sim_scenarios/row_end_touch.toml
 row "box \`at = [nan, 0.0]\`" "$run_scenario" "$(scenario box_nan $oa '' '0,/^at = \[/s/^at = \[[^,]*,/at = [nan,/')"
 row "box \`at = [1e12, 0.0]\`" "$run_scenario" "$(scenario box_far $oa '' '0,/^at = \[/s/^at = \[[^,]*,/at = [1e12,/')"
+row "row of length 1e-320 (found by fuzzing)" "$run_scenario" "$(scenario row_len $oa '' '0,/^from = /s/^from = .*/from = [0.0, -1.6]/; 0,/^to = /s/^to = .*/to = [1e-320, -1.6]/')"
 row "row \`height = 0.1\`" "$run_scenario" "$(scenario short_row $oa '' '0,/^to = /s/^to = \(.*\)/to = \1\nheight = 0.1/')"
 row "row \`end_overgrowth = 1e6\`" "$run_scenario" "$(scenario overgrowth $oa '' '0,/^to = /s/^to = \(.*\)/to = \1\nend_overgrowth = 1e6/')"
 row "\`robot.start = [nan, …]\`" "$run_scenario" "$(scenario start_nan $oa 's/^start = \[[^,]*,/start = [nan,/')"
@@ -86,6 +88,7 @@ touch "$work/a_file"
 row "\`--out\` names a file" "$run_scenario" "$oa" --out "$work/a_file"
 row "\`--out\` under /proc" "$run_scenario" "$oa" --out /proc/plantnav_out
 row "a network scenario given to run_scenario" "$run_scenario" "$demo_s"
+row "person \`start = [1e308, …]\` (found by fuzzing)" "$demo" "$(scenario person_far $demo_s 's/^start = \[5.7, -0.85\]/start = [1e308, -0.85]/')"
 row "person \`dwell = 1e12\`" "$demo" "$(scenario dwell $demo_s 's/^touch_named = 5/touch_named = 5\ndwell = 1e12/')"
 row "person \`dwell = nan\`" "$demo" "$(scenario dwell_nan $demo_s 's/^touch_named = 5/touch_named = 5\ndwell = nan/')"
 row "\`model.refine.keyframes = 1000000000\`" "$demo" "$(scenario kf $demo_s 's/^keyframes = 10/keyframes = 1000000000/')"

@@ -51,6 +51,15 @@ pub enum CameraError {
         /// The pose's name, e.g. `t_map_camera`.
         name: &'static str,
     },
+    /// A pose's rotation is not a unit quaternion (built unchecked), so it
+    /// would scale points, not just turn them.
+    #[error("pose {name}: its rotation quaternion has norm {norm}, not 1")]
+    NotUnitRotation {
+        /// The pose's name.
+        name: &'static str,
+        /// The quaternion's norm.
+        norm: f64,
+    },
 }
 
 /// Pinhole intrinsics of an undistorted (or rectified) camera, in pixels.
@@ -212,7 +221,16 @@ pub fn is_valid_depth(d: f32) -> bool {
 pub fn check_pose(name: &'static str, pose: &Isometry3<f64>) -> Result<(), CameraError> {
     let t = pose.translation.vector;
     let q = pose.rotation.coords;
-    if t.iter().chain(q.iter()).all(|v| v.is_finite()) { Ok(()) } else { Err(CameraError::NonFinitePose { name }) }
+    if !t.iter().chain(q.iter()).all(|v| v.is_finite()) {
+        return Err(CameraError::NonFinitePose { name });
+    }
+    // Found by the navigator fuzz target: an unchecked quaternion of norm
+    // 1e6 scaled every point far outside the voxel keys' range.
+    let norm = q.norm();
+    if (norm - 1.0).abs() > 1e-6 {
+        return Err(CameraError::NotUnitRotation { name, norm });
+    }
+    Ok(())
 }
 
 /// The pose `t_map_camera` of an optical frame at `position` (map frame)
@@ -229,6 +247,16 @@ pub fn optical_pose(position: Point3<f64>, yaw: f64, pitch: f64) -> Isometry3<f6
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn poses_must_be_finite_and_rigid() {
+        let mut p = optical_pose(Point3::new(1.0, 2.0, 0.5), 0.3, 0.3);
+        assert!(check_pose("t", &p).is_ok());
+        p.rotation = UnitQuaternion::new_unchecked(p.rotation.into_inner() * 1e6);
+        assert!(matches!(check_pose("t", &p), Err(CameraError::NotUnitRotation { .. })));
+        p.rotation = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(f64::NAN, 0.0, 0.0, 0.0));
+        assert!(matches!(check_pose("t", &p), Err(CameraError::NonFinitePose { .. })));
+    }
 
     #[test]
     fn optical_pose_looks_where_asked() {

@@ -24,6 +24,10 @@ struct Args {
     /// List the targets and stop.
     #[arg(long)]
     list: bool,
+    /// Run this one input through the (single) `--target` and stop: a
+    /// saved crash, with its panic and backtrace (`RUST_BACKTRACE=1`).
+    #[arg(long)]
+    replay: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -45,6 +49,22 @@ fn main() -> ExitCode {
     }
     if chosen.is_empty() {
         chosen = targets::all();
+    }
+    if let Some(file) = &args.replay {
+        let [target] = chosen.as_slice() else {
+            eprintln!("fuzz: --replay needs exactly one --target");
+            return ExitCode::FAILURE;
+        };
+        let bytes = match std::fs::read(file) {
+            Ok(b) => b,
+            Err(e) => {
+                eprintln!("fuzz: {}: {e}", file.display());
+                return ExitCode::FAILURE;
+            }
+        };
+        (target.run)(&bytes);
+        println!("{}: {} runs clean", target.name, file.display());
+        return ExitCode::SUCCESS;
     }
     if args.list {
         for t in &chosen {

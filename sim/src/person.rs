@@ -73,28 +73,47 @@ pub struct Person {
 /// The longest a person rests a hand on one part, seconds.
 pub const MAX_DWELL_S: f64 = 600.0;
 
+/// The most waypoints and touches a person's list may hold.
+const MAX_POINTS: usize = 1000;
+
+impl PersonSpec {
+    /// Checks speeds, durations and that every point is finite and inside
+    /// the world's extent; the error names the key (`person.…`).
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |f: &str, m: String| Err(SimError::Invalid { field: format!("person.{f}"), message: m });
+        if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 10.0) {
+            return bad("speed", format!("{} must be in (0, 10] m/s", self.speed));
+        }
+        if !(self.dwell.is_finite() && (0.0..=MAX_DWELL_S).contains(&self.dwell)) {
+            return bad("dwell", format!("{} must be in [0, {MAX_DWELL_S}] s", self.dwell));
+        }
+        if !(self.keypoint_noise_px.is_finite() && (0.0..=100.0).contains(&self.keypoint_noise_px)) {
+            return bad("keypoint_noise_px", format!("{} must be in [0, 100] px", self.keypoint_noise_px));
+        }
+        if self.walk.len() > MAX_POINTS || self.touch.len() > MAX_POINTS || self.touch_named > MAX_POINTS {
+            return bad("walk/touch/touch_named", format!("at most {MAX_POINTS} each"));
+        }
+        // A person at 1e308 m reached parry3d's BVH and panicked there.
+        let max = crate::world::MAX_EXTENT_M;
+        let inside = |p: &[f64]| p.iter().all(|v| v.is_finite() && v.abs() <= max);
+        let points = [("start", &self.start[..])]
+            .into_iter()
+            .chain(self.walk.iter().map(|p| ("walk", &p[..])))
+            .chain(self.touch.iter().map(|p| ("touch", &p[..])));
+        for (f, p) in points {
+            if !inside(p) {
+                return bad(f, format!("{p:?} must be finite and within {max} m of the origin"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Person {
     /// A person at the start of a scenario.
     pub fn new(spec: PersonSpec) -> Result<Self, SimError> {
-        if !(spec.speed.is_finite() && spec.speed > 0.0) {
-            return Err(SimError::Invalid {
-                field: "person.speed".into(),
-                message: format!("{} must be positive", spec.speed),
-            });
-        }
-        if !(spec.dwell.is_finite() && (0.0..=MAX_DWELL_S).contains(&spec.dwell)) {
-            return Err(SimError::Invalid {
-                field: "person.dwell".into(),
-                message: format!("{} must be in [0, {MAX_DWELL_S}] s", spec.dwell),
-            });
-        }
-        if !(spec.keypoint_noise_px.is_finite() && spec.keypoint_noise_px >= 0.0) {
-            return Err(SimError::Invalid { field: "person.keypoint_noise_px".into(), message: "must be >= 0".into() });
-        }
+        spec.validate()?;
         let active = !spec.wait_for_stuck;
-        if spec.walk.iter().flatten().chain(spec.touch.iter().flatten()).chain(&spec.start).any(|v| !v.is_finite()) {
-            return Err(SimError::Invalid { field: "person".into(), message: "positions must be finite".into() });
-        }
         let spec_named = spec.touch_named;
         Ok(Self {
             position: Point3::new(spec.start[0], spec.start[1], 0.0),

@@ -280,6 +280,9 @@ impl Scenario {
         }
         s.noise.validate()?;
         s.lighting.validate()?;
+        if let Some(p) = &s.person {
+            p.validate()?;
+        }
         match &s.model {
             ModelSpec::Oracle(o) => o.validate()?,
             ModelSpec::Network(n) => n.refine.validate().map_err(|e| invalid("model.refine", e.to_string()))?,

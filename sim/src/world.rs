@@ -75,6 +75,11 @@ pub const MAX_EXTENT_M: f64 = 1000.0;
 
 /// Sizes (of objects, rows' spacing and reach, overgrowth) are at most this, metres.
 pub const MAX_SIZE_M: f64 = 100.0;
+/// The smallest size of a part, metres: below a millimetre the geometry
+/// degenerates (subnormal extents) and nothing real is that thin.
+pub const MIN_SIZE_M: f64 = 0.001;
+/// The shortest row or pipe, metres: it needs a direction.
+pub const MIN_LENGTH_M: f64 = 0.01;
 
 /// The lowest plant row: a plant grows out of a 0.26 m pot, metres.
 pub const MIN_ROW_HEIGHT_M: f64 = 0.35;
@@ -286,8 +291,8 @@ impl WorldSpec {
             place(format!("rows[{i}].from"), &r.from)?;
             place(format!("rows[{i}].to"), &r.to)?;
             for (name, v) in [("spacing", r.spacing), ("height", r.height), ("leaf_reach", r.leaf_reach)] {
-                if !(v.is_finite() && v > 0.0 && v <= MAX_SIZE_M) {
-                    return bad(format!("rows[{i}].{name}"), format!("{v} must be in (0, {MAX_SIZE_M}] m"));
+                if !(v.is_finite() && (MIN_SIZE_M..=MAX_SIZE_M).contains(&v)) {
+                    return bad(format!("rows[{i}].{name}"), format!("{v} must be in [{MIN_SIZE_M}, {MAX_SIZE_M}] m"));
                 }
             }
             if r.height < MIN_ROW_HEIGHT_M {
@@ -302,9 +307,13 @@ impl WorldSpec {
                     format!("{} must be in [0, {MAX_SIZE_M}] m", r.end_overgrowth),
                 );
             }
+            // A row of 1e-320 m had no direction and broke parry3d's BVH.
             let len = (r.to[0] - r.from[0]).hypot(r.to[1] - r.from[1]);
-            if !(len.is_finite() && len > 0.0) || len / r.spacing > 10_000.0 {
-                return bad(format!("rows[{i}]"), format!("from..to of length {len} m is empty or too long"));
+            if !(len.is_finite() && len >= MIN_LENGTH_M) || len / r.spacing > 10_000.0 {
+                return bad(
+                    format!("rows[{i}]"),
+                    format!("from..to of length {len} m must be at least {MIN_LENGTH_M} m and at most 10 000 spacings"),
+                );
             }
         }
         for (i, o) in self.objects.iter().enumerate() {
@@ -330,8 +339,9 @@ impl WorldSpec {
                 ObjectSpec::Pot { .. } | ObjectSpec::Person { .. } => vec![],
             };
             for (name, v) in sizes {
-                if !(v.is_finite() && v > 0.0 && v <= MAX_SIZE_M) {
-                    return bad(format!("objects[{i}].{name}"), format!("{v} must be in (0, {MAX_SIZE_M}] m"));
+                let min = if name == "length" { MIN_LENGTH_M } else { MIN_SIZE_M };
+                if !(v.is_finite() && (min..=MAX_SIZE_M).contains(&v)) {
+                    return bad(format!("objects[{i}].{name}"), format!("{v} must be in [{min}, {MAX_SIZE_M}] m"));
                 }
             }
         }

@@ -418,6 +418,9 @@ fn bad_worlds_name_the_key_instead_of_panicking() {
         (&format!("{row}height = 0.1\n"), "rows[0].height"),
         (&format!("{row}end_overgrowth = 1e6\n"), "rows[0].end_overgrowth"),
         ("[[rows]]\nfrom = [nan, 0.0]\nto = [4.0, 0.0]\n", "rows[0].from"),
+        // Found by the world_toml fuzz target: a row of 1e-320 m.
+        ("[[rows]]\nfrom = [0.0, 0.0]\nto = [1e-320, 0.0]\n", "rows[0]"),
+        ("[[objects]]\nkind = \"box\"\nat = [1.0, 0.0]\nsize = [0.4, 1e-300, 0.4]\n", "objects[0].size[1]"),
     ] {
         let spec: WorldSpec = toml::from_str(text).unwrap();
         let e = spec.build().unwrap_err();
@@ -441,6 +444,15 @@ fn a_person_who_would_never_let_go_is_an_error() {
         let e = Person::new(spec(dwell)).err().unwrap();
         assert!(e.to_string().contains("person.dwell"), "{dwell}: {e}");
     }
+    // Found by the scenario_toml fuzz target: a person at 1e308 m reached parry3d.
+    let far = PersonSpec { start: [1e308, 2.4], ..spec(5.0) };
+    let e = far.validate().unwrap_err().to_string();
+    assert!(e.contains("person.start"), "{e}");
+    let e = load_edited(|s| s + "\n[person]\nstart = [1e308, 2.4]\ntouch = [[3.6, 0.45, 0.6]]\n")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("person.start"), "{e}");
     assert!(Person::new(spec(5.0)).is_ok());
 }
 

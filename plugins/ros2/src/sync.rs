@@ -32,11 +32,13 @@ impl Default for SyncConfig {
 impl SyncConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.tolerance_s.is_finite() && self.tolerance_s >= 0.0) {
-            return Err(format!("sync.tolerance_s = {} must be finite and >= 0", self.tolerance_s));
+        // Stamps a second apart are not one frame; a longer buffer only
+        // holds memory.
+        if !(self.tolerance_s.is_finite() && (0.0..=1.0).contains(&self.tolerance_s)) {
+            return Err(format!("sync.tolerance_s = {} must be in [0, 1] s", self.tolerance_s));
         }
-        if self.buffer == 0 {
-            return Err("sync.buffer must be >= 1".into());
+        if !(1..=1000).contains(&self.buffer) {
+            return Err(format!("sync.buffer = {} must be in 1..=1000", self.buffer));
         }
         Ok(())
     }
