@@ -312,7 +312,9 @@ impl WorldSpec {
             if !(len.is_finite() && len >= MIN_LENGTH_M) || len / r.spacing > 10_000.0 {
                 return bad(
                     format!("rows[{i}]"),
-                    format!("from..to of length {len} m must be at least {MIN_LENGTH_M} m and at most 10 000 spacings"),
+                    format!(
+                        "from..to of length {len:e} m must be at least {MIN_LENGTH_M} m and at most 10 000 spacings"
+                    ),
                 );
             }
         }
