@@ -193,18 +193,24 @@ pub fn fuzz_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
 }
 
-/// The files of `fuzz/<kind>/<target>/`, sorted by name.
-pub fn files_of(kind: &str, target: &str) -> Vec<(PathBuf, Vec<u8>)> {
-    let dir = fuzz_dir().join(kind).join(target);
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
+/// The files in `dir` that `keep` accepts, with their bytes, sorted by path.
+pub fn files_in(dir: &Path, keep: impl Fn(&Path) -> bool) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
         .into_iter()
         .flatten()
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.')))
+        .filter(|p| p.is_file() && keep(p))
         .filter_map(|p| std::fs::read(&p).ok().map(|b| (p, b)))
         .collect();
     files.sort();
     files
+}
+
+/// The files of `fuzz/<kind>/<target>/` (hidden ones left out), sorted by name.
+pub fn files_of(kind: &str, target: &str) -> Vec<(PathBuf, Vec<u8>)> {
+    files_in(&fuzz_dir().join(kind).join(target), |p| {
+        !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.'))
+    })
 }
 
 /// What a fuzzing run did.

@@ -77,14 +77,7 @@ fn repo() -> PathBuf {
 }
 
 fn read_dir_files(dir: &Path, ext: &str) -> Vec<Vec<u8>> {
-    let mut paths: Vec<_> = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == ext))
-        .collect();
-    paths.sort();
-    paths.iter().filter_map(|p| std::fs::read(p).ok()).collect()
+    crate::files_in(dir, |p| p.extension().is_some_and(|x| x == ext)).into_iter().map(|(_, b)| b).collect()
 }
 
 /// A folder for the files the text targets write, one per thread.
@@ -99,8 +92,13 @@ fn scratch() -> &'static Path {
     .path()
 }
 
+/// This thread's name for scratch files, so threads never share one.
+fn thread_tag() -> String {
+    format!("{:?}", std::thread::current().id()).replace(['(', ')', ' '], "")
+}
+
 fn scratch_file(name: &str, bytes: &[u8]) -> PathBuf {
-    let path = scratch().join(format!("{:?}-{name}", std::thread::current().id()).replace(['(', ')'], ""));
+    let path = scratch().join(format!("{}-{name}", thread_tag()));
     std::fs::write(&path, bytes).expect("the scratch folder takes files");
     path
 }
@@ -196,7 +194,7 @@ fn map_server(bytes: &[u8]) {
     };
     // The YAML names its image relative to itself: the image is map.pgm
     // next to it (a thread's own folder, so threads do not share it).
-    let dir = scratch().join(format!("{:?}", std::thread::current().id()).replace(['(', ')', ' '], ""));
+    let dir = scratch().join(thread_tag());
     std::fs::create_dir_all(&dir).expect("a scratch folder");
     std::fs::write(dir.join("map.pgm"), pgm).expect("scratch");
     std::fs::write(dir.join("map.yaml"), yaml).expect("scratch");
