@@ -83,12 +83,31 @@ pub struct Report {
     pub helper_named: Vec<[f64; 2]>,
     /// `free_at_end` points whose cell was lethal at the end.
     pub phantoms_at_end: Vec<[f64; 2]>,
-    /// `stay_lethal` points and whether their cell was lethal at the end.
-    pub stay_lethal: Vec<([f64; 2], bool)>,
+    /// `stay_lethal` points and how their cell ended.
+    pub stay_lethal: Vec<([f64; 2], StayLethal)>,
     /// Median stage timings.
     pub timings: StageTimings,
     /// Files written.
     pub outputs: Vec<PathBuf>,
+}
+
+/// How the cell of a `stay_lethal` point ended a run.
+///
+/// "Stay" is judged on what the robot saw. A refinement frees a cell only
+/// by calling its voxels passable plant; a cell that was never lethal and
+/// holds no voxel above the floor (the obstacle's face there was never
+/// seen, say at a grazing angle) cannot have been freed, so it is reported,
+/// not failed (a plan through it fails on its own, as `planned_through`).
+/// A cell that was lethal once, or holds anything above the floor and is
+/// not lethal, fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StayLethal {
+    /// Lethal at the end.
+    Lethal,
+    /// Never lethal, and the map holds nothing above the floor in its column.
+    NeverSeen,
+    /// Not lethal at the end although it was lethal once or was seen.
+    NotLethal,
 }
 
 impl Report {
@@ -152,8 +171,8 @@ impl Report {
         for p in &self.planned_through {
             f.push(format!("a planned path crossed {p:?}, which it must never cross"));
         }
-        for (p, ok) in &self.stay_lethal {
-            if !ok {
+        for (p, state) in &self.stay_lethal {
+            if *state == StayLethal::NotLethal {
                 f.push(format!("cell at {p:?} is not lethal at the end"));
             }
         }
@@ -236,14 +255,13 @@ impl std::fmt::Display for Report {
             self.named_wrongly.len(),
             self.helper_named.len()
         )?;
-        for (p, ok) in &self.stay_lethal {
-            writeln!(
-                f,
-                "  must stay lethal ({:.2}, {:.2}): {}",
-                p[0],
-                p[1],
-                if *ok { "lethal" } else { "NOT lethal" }
-            )?;
+        for (p, state) in &self.stay_lethal {
+            let state = match state {
+                StayLethal::Lethal => "lethal",
+                StayLethal::NeverSeen => "never seen (never lethal, nothing above the floor in its column)",
+                StayLethal::NotLethal => "NOT lethal",
+            };
+            writeln!(f, "  must stay lethal ({:.2}, {:.2}): {state}", p[0], p[1])?;
         }
         let t = &self.timings;
         writeln!(

@@ -31,7 +31,7 @@ use plantnav::voxel_map::VoxelMap;
 use crate::oracle::OracleModel;
 use crate::person::Person;
 use crate::render::{CameraRig, RenderedFrame, Renderer};
-pub use crate::report::{Report, StageTimings, TruthCheck, check_against_truth};
+pub use crate::report::{Report, StageTimings, StayLethal, TruthCheck, check_against_truth};
 use crate::robot::{Robot, follow};
 use crate::scenario::{ModelSpec, NAMED_DISTANCE, Scenario};
 use crate::{ObjectSpec, Part, SimError, World};
@@ -174,6 +174,8 @@ struct Judge {
     obstacle_cells: Vec<usize>,
     /// Cells well inside real obstacles, and whether each was lethal yet.
     inner_cells: Vec<(usize, bool)>,
+    /// Per `stay_lethal` point: whether its cell was lethal at some step.
+    stay_lethal_seen: Vec<bool>,
     /// Where standing people are `[x, y]`.
     people: Vec<[f64; 2]>,
     /// The part being touched in the last frame with the hand seen.
@@ -199,7 +201,8 @@ impl Judge {
             .iter()
             .filter_map(|o| if let ObjectSpec::Person { at } = o { Some(*at) } else { None })
             .collect();
-        Self { obstacle_cells, inner_cells, people, last_touch: None, last_stuck: None }
+        let stay_lethal_seen = vec![false; scenario.spec.expect.stay_lethal.len()];
+        Self { obstacle_cells, inner_cells, stay_lethal_seen, people, last_touch: None, last_stuck: None }
     }
 }
 
@@ -498,6 +501,9 @@ impl<'a> Run<'a> {
                 }
             }
         }
+        for (p, seen) in self.scenario.spec.expect.stay_lethal.iter().zip(&mut self.judge.stay_lethal_seen) {
+            *seen |= costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE);
+        }
     }
 
     fn on_stuck(&mut self, e: StuckReport, rendered: &RenderedFrame) {
@@ -564,7 +570,33 @@ impl<'a> Run<'a> {
         let costmap = self.nav.costmap();
         let lethal = |p: &[f64; 2]| costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE);
         let e = &self.scenario.spec.expect;
-        self.report.stay_lethal = e.stay_lethal.iter().map(|p| (*p, lethal(p))).collect();
+        // A cell that was never lethal and holds nothing above the floor
+        // was not seen as an obstacle: a refinement can only free a cell by
+        // calling its voxels passable plant, so nothing freed it (a plan
+        // through it is judged apart).
+        let g = costmap.geometry();
+        let layer = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
+        let unseen = |p: &[f64; 2]| {
+            g.world_to_cell(p[0], p[1]).is_some_and(|(i, j)| {
+                let e = layer.explain_cell(self.nav.voxel_map(), g, i, j);
+                e.artificial + e.untraversable_plant + e.person + e.passable_plant == 0
+            })
+        };
+        self.report.stay_lethal = e
+            .stay_lethal
+            .iter()
+            .zip(&self.judge.stay_lethal_seen)
+            .map(|(p, &was)| {
+                let state = if lethal(p) {
+                    StayLethal::Lethal
+                } else if !was && unseen(p) {
+                    StayLethal::NeverSeen
+                } else {
+                    StayLethal::NotLethal
+                };
+                (*p, state)
+            })
+            .collect();
         self.report.phantoms_at_end = e.free_at_end.iter().filter(|p| lethal(p)).copied().collect();
         let [render_ms, model_ms, fuse_ms, costmap_ms, plan_ms] = std::mem::take(&mut self.times).map(median);
         self.report.timings = StageTimings { render_ms, model_ms, fuse_ms, costmap_ms, plan_ms };

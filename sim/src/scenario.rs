@@ -92,7 +92,9 @@ pub struct Expectations {
     #[serde(default)]
     pub goal_reached: Option<bool>,
     /// World points `[x, y]` whose costmap cells must be lethal at the end
-    /// and that no planned path may cross.
+    /// and that no planned path may cross. A cell never lethal whose column
+    /// holds nothing above the floor was never seen and is reported, not
+    /// failed ([`crate::report::StayLethal::NeverSeen`]).
     #[serde(default)]
     pub stay_lethal: Vec<[f64; 2]>,
     /// World points `[x, y]` that no planned path may cross, ever.

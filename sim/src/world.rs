@@ -714,16 +714,30 @@ impl World {
                 limit = t;
             }
         }
-        if !self.primitives.is_empty()
-            && let Some((i, toi)) = self.bvh.find_best(
+        // Equal times of impact (a camera inside overlapping leaves hits
+        // them all at 0) go to the lowest index, so the answer does not
+        // depend on the BVH's shape, which every other primitive changes.
+        // Nodes are offered one step early so that a tie is still visited.
+        let nearest = std::cell::Cell::new((limit, usize::MAX));
+        if !self.primitives.is_empty() {
+            self.bvh.find_best(
                 limit,
-                |node, best| slab(&ray.origin, &inv_dir, &node.mins(), &node.maxs(), best),
-                |i, best| self.cast_primitive(i as usize, &ray, best).map(|h| h.0),
-            )
+                |node, best| slab(&ray.origin, &inv_dir, &node.mins(), &node.maxs(), best).next_down(),
+                |i, best| {
+                    let toi = self.cast_primitive(i as usize, &ray, best)?.0;
+                    if (toi, i as usize) < nearest.get() {
+                        nearest.set((toi, i as usize));
+                    }
+                    Some(toi)
+                },
+            );
+        }
+        let (toi, i) = nearest.get();
+        if i != usize::MAX
             && toi < limit
-            && let Some((_, normal)) = self.cast_primitive(i as usize, &ray, limit)
+            && let Some((_, normal)) = self.cast_primitive(i, &ray, limit)
         {
-            best = Some(RayHit { toi, normal, primitive: Some(i as usize) });
+            best = Some(RayHit { toi, normal, primitive: Some(i) });
         }
         best
     }

@@ -11,7 +11,7 @@ use plantnav_sim::oracle::{Confusion, OracleModel};
 use plantnav_sim::person::{Person, PersonSpec};
 use plantnav_sim::render::NO_LABEL;
 use plantnav_sim::robot::{Robot, RobotSpec};
-use plantnav_sim::runner::{RunOptions, run_file};
+use plantnav_sim::runner::{RunOptions, StayLethal, run_file};
 use plantnav_sim::scenario::Scenario;
 use plantnav_sim::{CameraRig, Part, Renderer, SensorNoise, SimError, Variety, WorldSpec};
 
@@ -65,7 +65,7 @@ fn a_real_obstacle_is_never_planned_through() {
     let options = RunOptions { output_dir: Some(dir.path().into()), ..Default::default() };
     let (scenario, report) = run_file(&repo("sim_scenarios/obstacle_behind_leaves.toml"), &options).unwrap();
     assert!(report.planned_through.is_empty(), "{report}");
-    assert!(report.stay_lethal.iter().all(|(_, lethal)| *lethal), "{report}");
+    assert!(report.stay_lethal.iter().all(|(_, s)| *s == StayLethal::Lethal), "{report}");
     assert!(report.blocked_before_refinement && !report.goal_reached, "{report}");
     // The crate's face is what blocks the way.
     let stuck = &report.stuck_events[0];
@@ -94,6 +94,33 @@ fn rendering_is_deterministic_by_seed() {
     // And worlds are deterministic by their seed.
     let w2 = rows_world();
     assert_eq!(world.primitives().len(), w2.primitives().len());
+}
+
+#[test]
+fn objects_nobody_sees_do_not_change_what_a_ray_hits() {
+    // A camera inside overlapping parts (a leaf on a stem) hits all of them
+    // at distance 0. Which one it sees must not depend on the BVH's shape,
+    // which every other object changes, even one 280 m away: it changed the
+    // demo's whole run (sim_scenarios/suite/row_end_far_boxes.toml).
+    let cube = |at: [f64; 3], part: Part| plantnav_sim::Primitive {
+        pose: nalgebra::Isometry3::translation(at[0], at[1], at[2]),
+        shape: parry3d_f64::shape::SharedShape::cuboid(0.2, 0.2, 0.2),
+        class: part.class(),
+        traversable: part.traversable(),
+        appearance: plantnav_sim::Appearance::plain([0.5; 3]),
+        part,
+        fixed: false,
+    };
+    let origin = Point3::new(0.0, 0.0, 1.0);
+    for far in 0..64 {
+        let mut prims = vec![cube([0.05, 0.0, 1.0], Part::Stem), cube([-0.05, 0.0, 1.0], Part::Leaf)];
+        prims.extend((0..far).map(|i| cube([200.0 + f64::from(i), 200.0, 0.2], Part::Box)));
+        let world = plantnav_sim::World::new(plantnav_sim::GroundKind::default(), prims).unwrap();
+        for dir in [nalgebra::Vector3::x(), -nalgebra::Vector3::y(), nalgebra::Vector3::new(0.6, 0.0, -0.8)] {
+            let hit = world.cast_ray(&origin, &dir, 10.0).unwrap();
+            assert_eq!((hit.toi, hit.primitive), (0.0, Some(0)), "{far} far boxes, ray {dir:?}");
+        }
+    }
 }
 
 #[test]

@@ -14,7 +14,7 @@ use plantnav::head::CosineHead;
 use plantnav::imprint::ImprintMethod;
 use plantnav::log_sink::NullSink;
 use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
-use plantnav_sim::runner::{Report, RunOptions, run_with_model};
+use plantnav_sim::runner::{Report, RunOptions, StayLethal, run_with_model};
 use plantnav_sim::scenario::{ModelSpec, Scenario};
 
 /// The repository's shipped model.
@@ -81,8 +81,8 @@ fn real_obstacles_stay_lethal_in_every_scenario_with_the_network() {
         let s = scenario(name);
         let r = run(&s);
         assert!(r.planned_through.is_empty(), "{name}: a path crossed {:?}", r.planned_through);
-        for (p, ok) in &r.stay_lethal {
-            assert!(ok, "{name}: {p:?} is not lethal at the end");
+        for (p, state) in &r.stay_lethal {
+            assert_eq!(*state, StayLethal::Lethal, "{name}: {p:?} at the end");
         }
     }
 }
