@@ -18,6 +18,14 @@ fn fusion(c: &mut Criterion) {
             b.iter(|| map.integrate(next.next().unwrap()).unwrap())
         });
     }
+    // A frame's cost must not grow with what the map holds elsewhere.
+    let frames = workloads::aisle_frames(320, 240);
+    let mut map = workloads::warm_map(&frames);
+    workloads::add_far_voxels(&mut map, 1_000_000);
+    let mut next = frames.iter().cycle();
+    c.bench_function("fuse 320x240 with 1 M voxels far away", |b| {
+        b.iter(|| map.integrate(next.next().unwrap()).unwrap())
+    });
 }
 
 fn costmap(c: &mut Criterion) {

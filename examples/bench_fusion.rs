@@ -9,17 +9,16 @@
 //! `cargo run --release --example bench_fusion [-- --repeats N]`
 
 use plantnav::stats::median;
-use std::io::Write;
-use std::process::Command;
 use std::time::Instant;
 
-use nalgebra::Point3;
-use plantnav::frame::Frame;
 use plantnav::planner::{PlanOutcome, Planner};
 use plantnav::voxel_map::VoxelMapConfig;
 
 #[path = "../benches/workloads.rs"]
 mod workloads;
+
+#[path = "../benches/octomap.rs"]
+mod octomap;
 
 /// Median seconds of `f` over `n` runs.
 fn time(n: usize, mut f: impl FnMut()) -> f64 {
@@ -32,62 +31,6 @@ fn time(n: usize, mut f: impl FnMut()) -> f64 {
             })
             .collect(),
     )
-}
-
-/// The frame's valid returns beyond `min_range`, as a map-frame cloud.
-fn cloud(frame: &Frame, min_range: f64) -> Vec<Point3<f64>> {
-    let k = &frame.intrinsics;
-    let mut out = Vec::new();
-    for row in 0..k.height {
-        for col in 0..k.width {
-            if let Some(z) = frame.depth.get(col, row) {
-                let p = k.back_project_pixel(col, row, z);
-                if p.coords.norm() >= min_range {
-                    out.push(frame.t_map_camera * p);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// OctoMap's points per second on the frames' clouds and origins, if pyoctomap is importable.
-fn octomap_points_per_s(frames: &[Frame], cfg: &VoxelMapConfig, rounds: usize) -> Result<f64, String> {
-    let probe = Command::new("python3").args(["-c", "import pyoctomap"]).output().map_err(|e| e.to_string())?;
-    if !probe.status.success() {
-        return Err("pyoctomap not importable".into());
-    }
-    let mut bytes = Vec::new();
-    for f in frames {
-        let o = f.t_map_camera.translation.vector;
-        let points = cloud(f, cfg.min_range);
-        for v in [o.x, o.y, o.z, points.len() as f64] {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
-        for p in &points {
-            for v in [p.x, p.y, p.z] {
-                bytes.extend_from_slice(&v.to_le_bytes());
-            }
-        }
-    }
-    let mut path = std::env::temp_dir();
-    path.push(format!("plantnav_clouds_{}.f64", std::process::id()));
-    std::fs::File::create(&path).and_then(|mut f| f.write_all(&bytes)).map_err(|e| e.to_string())?;
-    let out = Command::new("python3")
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/octomap_bench.py"))
-        .arg(&path)
-        .args([cfg.max_range.to_string(), rounds.to_string()])
-        .output()
-        .map_err(|e| e.to_string());
-    let _ = std::fs::remove_file(&path);
-    let out = out?;
-    if !out.status.success() {
-        return Err(String::from_utf8_lossy(&out.stderr).into_owned());
-    }
-    let text = String::from_utf8_lossy(&out.stdout);
-    let key = "\"points_per_s\": ";
-    let start = text.find(key).ok_or("no points_per_s in the script's output")? + key.len();
-    text[start..].trim_end().trim_end_matches('}').trim().parse().map_err(|e| format!("{e}"))
 }
 
 fn main() {
@@ -119,10 +62,38 @@ fn main() {
             frames_320 = frames;
         }
     }
-    match octomap_points_per_s(&frames_320, &cfg, repeats.div_ceil(frames_320.len()).min(3)) {
+    match octomap::points_per_s(&frames_320, &cfg, repeats.div_ceil(frames_320.len()).min(3)) {
         Ok(octo) => line.push(format!("octomap 320x240: {:.3} Mpts/s (plantnav {:.1}x)", octo / 1e6, ours_320 / octo)),
         Err(e) => line.push(format!("octomap: skipped ({e})")),
     }
+
+    // The same frames fused into a map that also holds voxels far outside
+    // the camera's reach (the rest of a big greenhouse): a frame's cost
+    // must not grow with them.
+    // Each map is fused 16 frames untimed first (the first frames after a
+    // big allocation run slow), and the costmap's drain of changed columns
+    // is done as the navigator does it.
+    let mut far = Vec::new();
+    for extra in [0usize, 100_000, 1_000_000, 5_000_000] {
+        let mut map = workloads::warm_map(&frames_320);
+        workloads::add_far_voxels(&mut map, extra);
+        for f in frames_320.iter().chain(&frames_320) {
+            map.integrate(f).unwrap();
+        }
+        map.take_dirty_columns();
+        let t = median(
+            (0..repeats)
+                .map(|i| {
+                    let t = Instant::now();
+                    map.integrate(&frames_320[i % frames_320.len()]).unwrap();
+                    map.take_dirty_columns();
+                    t.elapsed().as_secs_f64()
+                })
+                .collect(),
+        );
+        far.push(format!("{}: {:.2}", map.len(), t * 1e3));
+    }
+    line.push(format!("fuse 320x240 ms by voxels held: {}", far.join(", ")));
 
     let mut map = workloads::warm_map(&frames_320);
     let mut cm = workloads::greenhouse_costmap();

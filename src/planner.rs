@@ -1,5 +1,5 @@
-//! Path availability on the costmap: A* (the `pathfinding` crate) over
-//! 8-connected cells.
+//! Path availability on the costmap: A* over 8-connected cells, with the
+//! per-cell state in flat arrays (as nav2's grid planners keep it).
 //!
 //! The robot is a point on an inflated costmap (nav2's "footprint by
 //! inflation"): a cell with cost ≥ [`INSCRIBED_INFLATED_OBSTACLE`] would put
@@ -15,7 +15,8 @@
 //! must, the lethal cells behind the impassable cells it enters are what
 //! blocks the way, and they are reported.
 
-use pathfinding::directed::astar::astar;
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
 
 use crate::costmap::{Costmap2D, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION};
 
@@ -138,6 +139,79 @@ const DIAGONAL: u64 = 1414;
 /// over at most `MAX_CELLS` cells still sums below `u64::MAX`.
 const IMPASSABLE_PENALTY: u64 = 1 << 35;
 
+/// An entry of the open list: the cheapest estimate first and, among
+/// equal estimates, the deepest (largest cost so far) first.
+#[derive(PartialEq, Eq)]
+struct Open {
+    estimated: u64,
+    cost: u64,
+    cell: u64,
+}
+
+impl Ord for Open {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other.estimated.cmp(&self.estimated).then(self.cost.cmp(&other.cost))
+    }
+}
+
+impl PartialOrd for Open {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// A* over cells `0 .. cells`: the cells from `start` to `goal` and the
+/// path's cost, or `None` when the goal cannot be reached.
+///
+/// The `pathfinding` crate's `astar` keeps each node's cost and parent in a
+/// hashed map (~150 ns an expanded cell here); a grid knows its nodes, so
+/// they live in flat arrays. The open list and its order of ties are the
+/// same as that crate's, so the same path comes out.
+fn astar_grid<S: IntoIterator<Item = (u64, u64)>>(
+    cells: usize,
+    start: u64,
+    goal: u64,
+    mut successors: impl FnMut(&u64) -> S,
+    heuristic: impl Fn(&u64) -> u64,
+) -> Option<(Vec<u64>, u64)> {
+    // Cost so far + 1 (0: never reached), so both arrays start zeroed (the
+    // allocator hands out zeroed pages lazily); a parent is read only
+    // where a cell was reached.
+    let mut reached = vec![0u64; cells];
+    let mut parent = vec![0u32; cells];
+    let mut open = BinaryHeap::new();
+    reached[start as usize] = 1;
+    open.push(Open { estimated: 0, cost: 0, cell: start });
+    while let Some(Open { cost, cell, .. }) = open.pop() {
+        if cell == goal {
+            let mut path = vec![goal];
+            let mut at = goal;
+            while at != start {
+                at = u64::from(parent[at as usize]);
+                path.push(at);
+            }
+            path.reverse();
+            return Some((path, cost));
+        }
+        // A cell is pushed again when a cheaper way to it is found; only
+        // its cheapest entry is expanded.
+        if cost + 1 > reached[cell as usize] {
+            continue;
+        }
+        for (next, step) in successors(&cell) {
+            let new_cost = cost + step;
+            let r = &mut reached[next as usize];
+            if *r != 0 && *r <= new_cost + 1 {
+                continue;
+            }
+            *r = new_cost + 1;
+            parent[next as usize] = cell as u32;
+            open.push(Open { estimated: new_cost + heuristic(&next), cost: new_cost, cell: next });
+        }
+    }
+    None
+}
+
 /// A* path checker over a costmap.
 #[derive(Debug, Clone, Default)]
 pub struct Planner {
@@ -208,39 +282,51 @@ impl Planner {
         let pack = |(i, j): (u32, u32)| j as u64 * g.width as u64 + i as u64;
         let unpack = |n: u64| ((n % g.width as u64) as u32, (n / g.width as u64) as u32);
         let weight = self.config.cost_weight / 252.0;
-        // Step costs per cell cost, straight and diagonal, computed once.
-        let table = |base: u64| -> [u64; 256] {
-            std::array::from_fn(|c| (base as f64 * (1.0 + weight * c as f64)).round() as u64)
+        // Per cell, once: its passable cost (0..=252), or IMPASSABLE, and
+        // whether it is fixed structure (HARD, never entered). The search
+        // then reads one flat array instead of asking the costmap.
+        const IMPASSABLE: u16 = 253;
+        const HARD: u16 = 1 << 8;
+        let cells_total = g.width as usize * g.height as usize;
+        let codes: Vec<u16> = (0..cells_total as u64)
+            .map(|n| {
+                let (i, j) = unpack(n);
+                let c = self.passable_cost(costmap.cost(i, j)).map_or(IMPASSABLE, u16::from);
+                if hard(i, j) { c | HARD } else { c }
+            })
+            .collect();
+        // Step costs per code, straight and diagonal.
+        let table = |base: u64| -> [u64; 254] {
+            let step = |c: usize| (base as f64 * (1.0 + weight * c as f64)).round() as u64;
+            std::array::from_fn(|c| if c == IMPASSABLE as usize { IMPASSABLE_PENALTY + step(252) } else { step(c) })
         };
         let (straight_steps, diagonal_steps) = (table(STRAIGHT), table(DIAGONAL));
-        let blocked = |i: u32, j: u32| self.passable_cost(costmap.cost(i, j)).is_none();
+        let blocked = |i: u32, j: u32| codes[pack((i, j)) as usize] & !HARD == IMPASSABLE;
         let (ti, tj) = (i64::from(t.0), i64::from(t.1));
 
         let successors = |&n: &u64| {
             let (i, j) = unpack(n);
+            let (i, j) = (i64::from(i), i64::from(j));
+            let code = |i: i64, j: i64| codes[(j * w + i) as usize];
             // A fixed array, not a Vec: this runs once per expanded cell.
             let mut out = [(0u64, 0u64); 8];
             let mut len = 0;
             for (di, dj) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
-                let (ni, nj) = (i64::from(i) + di, i64::from(j) + dj);
+                let (ni, nj) = (i + di, j + dj);
                 if ni < 0 || nj < 0 || ni >= w || nj >= h {
                     continue;
                 }
-                let (ni, nj) = (ni as u32, nj as u32);
-                if hard(ni, nj) {
+                let c = code(ni, nj);
+                if c & HARD != 0 {
                     continue;
                 }
                 let diagonal = di != 0 && dj != 0;
                 // No cutting corners past impassable cells.
-                if diagonal && (blocked((i64::from(i) + di) as u32, j) || blocked(i, (i64::from(j) + dj) as u32)) {
+                if diagonal && (code(ni, j) & !HARD == IMPASSABLE || code(i, nj) & !HARD == IMPASSABLE) {
                     continue;
                 }
                 let steps = if diagonal { &diagonal_steps } else { &straight_steps };
-                let c = match self.passable_cost(costmap.cost(ni, nj)) {
-                    Some(c) => steps[c as usize],
-                    None => IMPASSABLE_PENALTY + steps[252],
-                };
-                out[len] = (pack((ni, nj)), c);
+                out[len] = ((nj * w + ni) as u64, steps[c as usize]);
                 len += 1;
             }
             out.into_iter().take(len)
@@ -251,7 +337,7 @@ impl Planner {
             let (lo, hi) = (dx.min(dy), dx.max(dy));
             STRAIGHT * (hi - lo) + DIAGONAL * lo
         };
-        let Some((nodes, total)) = astar(&pack(s), successors, heuristic, |&n| n == pack(t)) else {
+        let Some((nodes, total)) = astar_grid(cells_total, pack(s), pack(t), successors, heuristic) else {
             // Only fixed cells can wall the goal off; nothing perception saw is to blame.
             return Ok(PlanOutcome::Blocked(Blockage {
                 blocking_cells: Vec::new(),
@@ -309,6 +395,44 @@ impl Planner {
 mod tests {
     use super::*;
     use crate::costmap::{CostmapGeometry, FREE_SPACE};
+
+    proptest::proptest! {
+        #[test]
+        fn the_flat_search_finds_the_pathfinding_crates_path(
+            w in 1u64..24,
+            h in 1u64..24,
+            costs in proptest::collection::vec(0u64..12, 576),
+            ends in (0u64..576, 0u64..576),
+        ) {
+            // Cost 0 is a wall; ties are frequent with so few cost levels,
+            // which is what the order of the open list decides.
+            let n = w * h;
+            let (start, goal) = (ends.0 % n, ends.1 % n);
+            let successors = |&c: &u64| {
+                let (i, j) = ((c % w) as i64, (c / w) as i64);
+                let mut out = Vec::new();
+                for (di, dj) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
+                    let (ni, nj) = (i + di, j + dj);
+                    if ni < 0 || nj < 0 || ni >= w as i64 || nj >= h as i64 {
+                        continue;
+                    }
+                    let next = nj as u64 * w + ni as u64;
+                    if costs[next as usize] > 0 {
+                        let base = if di != 0 && dj != 0 { DIAGONAL } else { STRAIGHT };
+                        out.push((next, base * costs[next as usize]));
+                    }
+                }
+                out
+            };
+            let heuristic = |&c: &u64| {
+                let (dx, dy) = ((c % w).abs_diff(goal % w), (c / w).abs_diff(goal / w));
+                STRAIGHT * dx.max(dy).abs_diff(dx.min(dy)) + DIAGONAL * dx.min(dy)
+            };
+            let ours = astar_grid(n as usize, start, goal, successors, heuristic);
+            let theirs = pathfinding::directed::astar::astar(&start, successors, heuristic, |&c| c == goal);
+            proptest::prop_assert_eq!(ours, theirs);
+        }
+    }
 
     fn grid(w: u32, h: u32) -> Costmap2D {
         Costmap2D::new(CostmapGeometry::new(0.0, 0.0, 0.1, w, h).unwrap(), FREE_SPACE)

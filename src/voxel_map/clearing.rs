@@ -21,6 +21,7 @@ use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use super::VoxelKey;
+use super::blocks::{BLOCK, block_of};
 use super::raycast::for_each_voxel_on_segment_in_blocks;
 use crate::camera::PinholeIntrinsics;
 
@@ -34,9 +35,6 @@ pub enum ClearingMethod {
     /// Per ray, walk the voxels it crosses (3D DDA, two-level).
     RayWalk,
 }
-
-/// Edge of a ray-walk block, voxels.
-const BLOCK: i32 = 8;
 
 /// One frame's rays: per pixel, where the ray ends along its direction.
 pub(super) struct FrameRays<'a> {
@@ -86,10 +84,6 @@ impl<'a> BoxBits<'a> {
     fn get(&self, k: VoxelKey) -> bool {
         self.index(k).is_some_and(|i| self.bits[i >> 6] & (1 << (i & 63)) != 0)
     }
-}
-
-fn block_of(k: VoxelKey) -> VoxelKey {
-    VoxelKey::new(k.x.div_euclid(BLOCK), k.y.div_euclid(BLOCK), k.z.div_euclid(BLOCK))
 }
 
 /// Ray walk: the candidates (existing voxels inside `lo ..= hi`, the box

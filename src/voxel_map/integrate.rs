@@ -6,6 +6,8 @@
 //! pixels of one image are not independent evidence. Which voxels a frame
 //! clears is decided in [`super::clearing`].
 
+use std::collections::hash_map::Entry;
+
 use nalgebra::Point3;
 use rustc_hash::FxHashMap;
 
@@ -158,7 +160,7 @@ impl VoxelMap {
     /// Drops the voxels only a person ever returned from whose person was
     /// last seen more than [`PERSON_DECAY_S`] before `now`; returns how many.
     fn forget_people(&mut self, now: f64) -> usize {
-        let (voxels, dirty) = (&mut self.voxels, &mut self.dirty_columns);
+        let (voxels, blocks, dirty) = (&mut self.voxels, &mut self.blocks, &mut self.dirty_columns);
         let before = voxels.len();
         self.person_only.retain(|packed| {
             let Some(v) = voxels.get(packed) else { return false };
@@ -169,6 +171,7 @@ impl VoxelMap {
                 return true;
             }
             voxels.remove(packed);
+            blocks.remove(VoxelKey::unpack(*packed));
             dirty.insert(VoxelKey::unpack(*packed).column());
             false
         });
@@ -285,14 +288,15 @@ impl VoxelMap {
         }
         stats.rays_cast = scratch.ends.len();
 
-        // Existing voxels the rays could reach that this frame did not hit.
-        let in_box =
-            |k: &VoxelKey| (lo.x..=hi.x).contains(&k.x) && (lo.y..=hi.y).contains(&k.y) && (lo.z..=hi.z).contains(&k.z);
+        // Existing voxels the rays could reach that this frame did not hit:
+        // only the blocks of the rays' box are visited, whatever the map holds.
         scratch.candidates.clear();
-        let hits = &scratch.hits;
-        scratch
-            .candidates
-            .extend(self.voxels.keys().filter(|p| !hits.contains_key(p)).map(|&p| VoxelKey::unpack(p)).filter(in_box));
+        let (hits, candidates) = (&scratch.hits, &mut scratch.candidates);
+        self.blocks.for_each_in_box(lo, hi, |k| {
+            if !hits.contains_key(&k.pack()) {
+                candidates.push(k);
+            }
+        });
         scratch.missed.clear();
         if !scratch.ends.is_empty() && !scratch.candidates.is_empty() {
             let rays = FrameRays {
@@ -337,13 +341,20 @@ impl VoxelMap {
             stats.voxels_missed += 1;
             if v.occupancy_log_odds() < free_l {
                 self.voxels.remove(&packed);
+                self.blocks.remove(key);
                 stats.voxels_removed += 1;
             }
             self.dirty_columns.insert(key.column());
         }
 
         for (&packed, h) in &scratch.hits {
-            let v = self.voxels.entry(packed).or_insert_with(|| Voxel::unobserved(frame.stamp));
+            let v = match self.voxels.entry(packed) {
+                Entry::Occupied(e) => e.into_mut(),
+                Entry::Vacant(e) => {
+                    self.blocks.insert(VoxelKey::unpack(packed));
+                    e.insert(Voxel::unobserved(frame.stamp))
+                }
+            };
             v.fuse_occupancy(true, &cfg.sensor);
             if h.count > 0 {
                 let n = h.count as f32;

@@ -7,9 +7,11 @@
 //! exist, and voxels cleared below the free threshold are dropped, so memory
 //! follows the observed surfaces, not the volume.
 
+mod blocks;
 mod clearing;
 mod integrate;
 mod key;
+mod persist;
 mod raycast;
 mod replay;
 mod voxel;
@@ -19,6 +21,7 @@ pub use integrate::IntegrationStats;
 pub use key::{KEY_LIMIT, VoxelKey};
 /// The axis-aligned box type of the queries (parry3d's).
 pub use parry3d_f64::bounding_volume::Aabb;
+pub use persist::{MAX_SAVED_VOXELS, MapFileError};
 pub use raycast::{SegmentWalk, for_each_voxel_on_segment, for_each_voxel_on_segment_in_blocks};
 pub use voxel::{SensorModel, Voxel, logit, sigmoid};
 
@@ -177,6 +180,8 @@ impl VoxelMapConfig {
 pub struct VoxelMap {
     config: VoxelMapConfig,
     voxels: FxHashMap<u64, Voxel>,
+    /// The same voxels by block, for queries near a place.
+    blocks: blocks::BlockIndex,
     dirty_columns: FxHashSet<(i32, i32)>,
     scratch: integrate::Scratch,
     /// Voxels only a detected person ever returned from.
@@ -190,6 +195,7 @@ impl VoxelMap {
         Ok(Self {
             config,
             voxels: FxHashMap::default(),
+            blocks: blocks::BlockIndex::default(),
             dirty_columns: FxHashSet::default(),
             scratch: integrate::Scratch::default(),
             person_only: FxHashSet::default(),
@@ -209,6 +215,11 @@ impl VoxelMap {
     /// Number of voxels held.
     pub fn len(&self) -> usize {
         self.voxels.len()
+    }
+
+    /// Number of blocks (8³ voxels each) that hold a voxel.
+    pub fn block_count(&self) -> usize {
+        self.blocks.len()
     }
 
     /// Whether the map holds no voxel.
@@ -302,26 +313,8 @@ impl VoxelMap {
         }
         let lo = self.key_of(&aabb.mins)?;
         let hi = self.key_of(&aabb.maxs)?;
-        let volume = [hi.x - lo.x, hi.y - lo.y, hi.z - lo.z].iter().map(|&d| d as u64 + 1).product::<u64>();
-        let inside =
-            |k: &VoxelKey| (lo.x..=hi.x).contains(&k.x) && (lo.y..=hi.y).contains(&k.y) && (lo.z..=hi.z).contains(&k.z);
-        // Walk whichever is smaller: the box's keys or the map.
-        let mut keys: Vec<VoxelKey> = if volume <= self.voxels.len() as u64 {
-            let mut v = Vec::new();
-            for x in lo.x..=hi.x {
-                for y in lo.y..=hi.y {
-                    for z in lo.z..=hi.z {
-                        let k = VoxelKey::new(x, y, z);
-                        if self.voxels.contains_key(&k.pack()) {
-                            v.push(k);
-                        }
-                    }
-                }
-            }
-            v
-        } else {
-            self.voxels.keys().map(|&p| VoxelKey::unpack(p)).filter(inside).collect()
-        };
+        let mut keys = Vec::new();
+        self.blocks.for_each_in_box(lo, hi, |k| keys.push(k));
         keys.sort_unstable();
         Ok(keys)
     }
@@ -370,7 +363,9 @@ impl VoxelMap {
             let c = self.centre_of(key);
             return Err(VoxelMapError::OutOfKeyRange { x: c.x, y: c.y, z: c.z, limit: f64::from(KEY_LIMIT) * s });
         }
-        self.voxels.insert(key.pack(), voxel);
+        if self.voxels.insert(key.pack(), voxel).is_none() {
+            self.blocks.insert(key);
+        }
         self.dirty_columns.insert(key.column());
         Ok(())
     }

@@ -94,6 +94,9 @@ impl SensorModel {
     }
 }
 
+/// Bytes of one voxel in a saved map (its key not included).
+pub(super) const RECORD_BYTES: usize = 60;
+
 /// The fused state of one voxel.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Voxel {
@@ -129,6 +132,68 @@ impl Voxel {
             person_seen: None,
             person_hits: 0,
         }
+    }
+
+    /// The voxel as [`RECORD_BYTES`] little-endian bytes (a saved map).
+    pub(super) fn to_record(&self) -> [u8; RECORD_BYTES] {
+        let mut out = [0u8; RECORD_BYTES];
+        let none = |t: Option<f64>| t.unwrap_or(f64::NAN);
+        let mut at = 0;
+        let mut put = |b: &[u8]| {
+            out[at..at + b.len()].copy_from_slice(b);
+            at += b.len();
+        };
+        for l in self.class_log {
+            put(&l.to_le_bytes());
+        }
+        put(&self.traversability_log_odds.to_le_bytes());
+        put(&self.occupancy_log_odds.to_le_bytes());
+        put(&self.hits.to_le_bytes());
+        put(&self.person_hits.to_le_bytes());
+        for t in [self.last_update, self.created, none(self.interacted), none(self.person_seen)] {
+            put(&t.to_le_bytes());
+        }
+        out
+    }
+
+    /// Inverse of [`to_record`](Self::to_record); names the first value
+    /// outside what fusion under `model` can produce.
+    pub(super) fn from_record(b: &[u8; RECORD_BYTES], model: &SensorModel) -> Result<Self, String> {
+        let f32_at = |i: usize| f32::from_le_bytes(b[i..i + 4].try_into().expect("4 bytes"));
+        let u32_at = |i: usize| u32::from_le_bytes(b[i..i + 4].try_into().expect("4 bytes"));
+        let f64_at = |i: usize| f64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
+        let class_log = [f32_at(0), f32_at(4), f32_at(8)];
+        let floor = (model.class_ratio_floor as f32).ln() - 1e-3;
+        if !class_log.iter().all(|l| l.is_finite() && (floor..=0.0).contains(l)) {
+            return Err(format!("class log-probabilities {class_log:?} must lie in [ln(class_ratio_floor), 0]"));
+        }
+        let (traversability_log_odds, occupancy_log_odds) = (f32_at(12), f32_at(16));
+        let t_bound = logit(1.0 - model.traversability_clamp) as f32 + 1e-3;
+        if !(traversability_log_odds.is_finite() && traversability_log_odds.abs() <= t_bound) {
+            return Err(format!("traversability log-odds {traversability_log_odds} must lie within ±{t_bound}"));
+        }
+        let (lo, hi) = (logit(model.clamp_min) as f32 - 1e-3, logit(model.clamp_max) as f32 + 1e-3);
+        if !(occupancy_log_odds.is_finite() && (lo.min(0.0)..=hi.max(0.0)).contains(&occupancy_log_odds)) {
+            return Err(format!("occupancy log-odds {occupancy_log_odds} must lie in [{lo}, {hi}]"));
+        }
+        let stamp = |name: &str, t: f64, optional: bool| -> Result<Option<f64>, String> {
+            match t {
+                t if t.is_nan() && optional => Ok(None),
+                t if t.is_finite() => Ok(Some(t)),
+                t => Err(format!("{name} = {t} must be finite")),
+            }
+        };
+        Ok(Self {
+            class_log,
+            traversability_log_odds,
+            occupancy_log_odds,
+            hits: u32_at(20),
+            person_hits: u32_at(24),
+            last_update: stamp("last_update", f64_at(28), false)?.expect("not optional"),
+            created: stamp("created", f64_at(36), false)?.expect("not optional"),
+            interacted: stamp("interacted", f64_at(44), true)?,
+            person_seen: stamp("person_seen", f64_at(52), true)?,
+        })
     }
 
     /// Whether a person was seen here less than `memory` seconds before

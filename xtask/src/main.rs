@@ -83,7 +83,7 @@ with zipfile.ZipFile(found[-1]) as z:
 fn python_env() -> Result<PathBuf, String> {
     let dir = workspace().join("target/python");
     let python = dir.join("bin/python");
-    let probe = "import jax, optax, onnx, PIL, matplotlib";
+    let probe = "import jax, optax, onnx, PIL, matplotlib, pyoctomap";
     let ready = |p: &Path| Command::new(p).args(["-c", probe]).output().is_ok_and(|o| o.status.success());
     if ready(&python) {
         return Ok(python);

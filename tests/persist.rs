@@ -1,0 +1,159 @@
+//! Saved voxel maps: a round trip gives the same map (and the same map
+//! after more fusion), a damaged file is an error that names what is
+//! wrong, a failed save keeps the old file, and the OctoMap export reads
+//! back in OctoMap (through `pyoctomap`) with the same occupied set.
+
+use std::path::Path;
+use std::process::Command;
+
+use nalgebra::{Isometry3, Point3};
+use plantnav::camera::PinholeIntrinsics;
+use plantnav::frame::Frame;
+use plantnav::synthetic::{aisle_camera_pose, aisle_scene};
+use plantnav::voxel_map::{MapFileError, VoxelMap, VoxelMapConfig};
+
+fn frames() -> Vec<Frame> {
+    let k = PinholeIntrinsics::from_fov(87f64.to_radians(), 160, 120).unwrap();
+    (0..6)
+        .map(|i| {
+            let pose = Isometry3::translation(0.15 * f64::from(i), 0.0, 0.0) * aisle_camera_pose();
+            aisle_scene().render(&k, &pose, 4, 0.85, f64::from(i) / 30.0).unwrap()
+        })
+        .collect()
+}
+
+fn mapped(frames: &[Frame]) -> VoxelMap {
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    for f in frames {
+        map.integrate(f).unwrap();
+    }
+    // Some voxels with every optional stamp set.
+    map.mark_interacted(&Point3::new(1.5, 0.0, 0.3), 0.3, 0.2).unwrap();
+    map
+}
+
+fn sorted(map: &VoxelMap) -> Vec<(plantnav::voxel_map::VoxelKey, plantnav::voxel_map::Voxel)> {
+    let mut v: Vec<_> = map.iter().map(|(k, v)| (k, v.clone())).collect();
+    v.sort_by_key(|e| e.0);
+    v
+}
+
+#[test]
+fn a_saved_map_loads_as_the_same_map_and_fuses_on_the_same() {
+    let frames = frames();
+    let (first, last) = frames.split_at(4);
+    let mut map = mapped(first);
+    assert!(map.len() > 1000 && map.iter().any(|(_, v)| v.interacted.is_some()));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("map.pnvm");
+    map.save(&path).unwrap();
+    let mut loaded = VoxelMap::load(&path).unwrap();
+    assert_eq!(loaded.config(), map.config());
+    assert_eq!(sorted(&loaded), sorted(&map));
+    // The loaded map's indexes (blocks, person-only voxels) work as the
+    // original's: more frames give the same map.
+    for f in last {
+        assert_eq!(loaded.integrate(f).unwrap(), map.integrate(f).unwrap());
+    }
+    assert_eq!(sorted(&loaded), sorted(&map));
+    // Saving is deterministic.
+    let again = dir.path().join("again.pnvm");
+    map.save(&again).unwrap();
+    loaded.save(&path).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), std::fs::read(&again).unwrap());
+    let empty = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    empty.save(&path).unwrap();
+    assert!(VoxelMap::load(&path).unwrap().is_empty());
+}
+
+/// The error of loading `bytes` as a map.
+fn load_error(dir: &Path, bytes: &[u8]) -> String {
+    let path = dir.join("bad.pnvm");
+    std::fs::write(&path, bytes).unwrap();
+    let e = VoxelMap::load(&path).expect_err("a damaged file must not load");
+    assert!(matches!(e, MapFileError::Format { .. }), "{e:?}");
+    e.to_string()
+}
+
+#[test]
+fn a_damaged_map_is_an_error_that_names_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("map.pnvm");
+    mapped(&frames()[..2]).save(&path).unwrap();
+    let good = std::fs::read(&path).unwrap();
+    let header_end = {
+        let mut newlines = good.iter().enumerate().filter(|(_, b)| **b == b'\n');
+        newlines.nth(2).unwrap().0 + 1
+    };
+    let e = load_error(dir.path(), b"P5\n160 120\n255\n");
+    assert!(e.contains("not \"plantnav voxel map 1\""), "{e}");
+    let e = load_error(dir.path(), &good[..good.len() - 5]);
+    assert!(e.contains("bytes of records"), "truncated: {e}");
+    let mut bad = good.clone();
+    bad.splice(header_end - 2..header_end - 1, b"99999999999".iter().copied());
+    let e = load_error(dir.path(), &bad);
+    assert!(e.contains("exceeds"), "huge count: {e}");
+    // The first record's occupancy log-odds (key 12 bytes, classes 12, traversability 4).
+    let mut bad = good.clone();
+    bad[header_end + 28..header_end + 32].copy_from_slice(&f32::NAN.to_le_bytes());
+    let e = load_error(dir.path(), &bad);
+    assert!(e.contains("voxel 0") && e.contains("occupancy"), "{e}");
+    let mut bad = good.clone();
+    bad[header_end + 56..header_end + 64].copy_from_slice(&f64::INFINITY.to_le_bytes());
+    let e = load_error(dir.path(), &bad);
+    assert!(e.contains("voxel 0") && e.contains("interacted = inf"), "{e}");
+    // The second record a copy of the first.
+    let mut bad = good.clone();
+    let first = bad[header_end..header_end + 72].to_vec();
+    bad[header_end + 72..header_end + 144].copy_from_slice(&first);
+    let e = load_error(dir.path(), &bad);
+    assert!(e.contains("voxel 1") && e.contains("twice"), "{e}");
+    let text = String::from_utf8_lossy(&good[..header_end]).replace("\"voxel_size\":0.05", "\"voxel_size\":-1.0");
+    let e = load_error(dir.path(), &[text.as_bytes(), &good[header_end..]].concat());
+    assert!(e.contains("configuration") && e.contains("voxel_size"), "{e}");
+    // A folder is named as such.
+    let e = VoxelMap::load(dir.path()).err().unwrap().to_string();
+    assert!(e.contains("folder"), "{e}");
+    // A save that cannot be written fails and leaves the good file as it was.
+    std::fs::write(&path, &good).unwrap();
+    let blocked = dir.path().join("no such folder").join("map.pnvm");
+    assert!(mapped(&frames()[..1]).save(&blocked).is_err());
+    assert_eq!(std::fs::read(&path).unwrap(), good);
+}
+
+#[test]
+fn the_octomap_export_reads_back_in_octomap_with_the_same_occupied_set() {
+    let map = mapped(&frames());
+    let dir = tempfile::tempdir().unwrap();
+    let bt = dir.path().join("map.bt");
+    map.write_octomap_bt(&bt).unwrap();
+    let occupied_threshold = plantnav::voxel_map::logit(map.config().sensor.occupied_threshold) as f32;
+    let mut ours: Vec<String> = map
+        .iter()
+        .map(|(k, v)| format!("{} {} {} {}", k.x, k.y, k.z, u8::from(v.occupancy_log_odds() >= occupied_threshold)))
+        .collect();
+    ours.sort();
+    assert!(ours.iter().any(|l| l.ends_with(" 1")) && ours.iter().any(|l| l.ends_with(" 0")), "both kinds of leaf");
+    // OctoMap's own reader, through pyoctomap (installed by `cargo xtask
+    // setup` into the Python that `cargo xtask test` names).
+    let Some(python) = std::env::var_os("PLANTNAV_PYTHON") else {
+        eprintln!("PLANTNAV_PYTHON is not set (run `cargo xtask test`): OctoMap's reader skipped");
+        return;
+    };
+    let script = r#"
+import sys, math, pyoctomap
+tree = pyoctomap.OcTree(0.1)
+assert tree.readBinary(sys.argv[1]), "readBinary failed"
+res = tree.getResolution()
+for leaf in tree.begin_leafs():
+    assert leaf.getDepth() == 16, leaf.getDepth()
+    x, y, z = (math.floor(c / res) for c in leaf.getCoordinate())
+    print(x, y, z, int(tree.isNodeOccupied(leaf)))
+"#;
+    let out = Command::new(python).args(["-c", script]).arg(&bt).output().expect("python runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut theirs: Vec<String> = String::from_utf8(out.stdout).unwrap().lines().map(str::to_string).collect();
+    theirs.sort();
+    assert_eq!(theirs.len(), ours.len());
+    assert_eq!(theirs, ours);
+}
