@@ -15,8 +15,9 @@
 //! must, the lethal cells behind the impassable cells it enters are what
 //! blocks the way, and they are reported.
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::cmp::Reverse;
+
+use radix_heap::RadixHeapMap;
 
 use crate::costmap::{Costmap2D, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION};
 
@@ -139,34 +140,17 @@ const DIAGONAL: u64 = 1414;
 /// over at most `MAX_CELLS` cells still sums below `u64::MAX`.
 const IMPASSABLE_PENALTY: u64 = 1 << 35;
 
-/// An entry of the open list: the cheapest estimate first and, among
-/// equal estimates, the deepest (largest cost so far) first.
-#[derive(PartialEq, Eq)]
-struct Open {
-    estimated: u64,
-    cost: u64,
-    cell: u64,
-}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other.estimated.cmp(&self.estimated).then(self.cost.cmp(&other.cost))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
 /// A* over cells `0 .. cells`: the cells from `start` to `goal` and the
 /// path's cost, or `None` when the goal cannot be reached.
 ///
 /// The `pathfinding` crate's `astar` keeps each node's cost and parent in a
 /// hashed map (~150 ns an expanded cell here); a grid knows its nodes, so
-/// they live in flat arrays. The open list and its order of ties are the
-/// same as that crate's, so the same path comes out.
+/// they live in flat arrays. The open list is a radix heap: the heuristic
+/// is consistent (octile distance under steps that cost at least their
+/// length), so the estimates popped never decrease, which is all a radix
+/// heap asks, and it pops in about a third of a binary heap's time. Ties
+/// go to the entry pushed last (depth first), so the path is optimal and
+/// deterministic but not always the one a binary heap would pick.
 fn astar_grid<S: IntoIterator<Item = (u64, u64)>>(
     cells: usize,
     start: u64,
@@ -179,10 +163,11 @@ fn astar_grid<S: IntoIterator<Item = (u64, u64)>>(
     // where a cell was reached.
     let mut reached = vec![0u64; cells];
     let mut parent = vec![0u32; cells];
-    let mut open = BinaryHeap::new();
+    // Keyed by the estimate, largest first under `Reverse`.
+    let mut open = RadixHeapMap::new();
     reached[start as usize] = 1;
-    open.push(Open { estimated: 0, cost: 0, cell: start });
-    while let Some(Open { cost, cell, .. }) = open.pop() {
+    open.push(Reverse(0u64), (start, 0u64));
+    while let Some((Reverse(estimated), (cell, cost))) = open.pop() {
         if cell == goal {
             let mut path = vec![goal];
             let mut at = goal;
@@ -206,7 +191,9 @@ fn astar_grid<S: IntoIterator<Item = (u64, u64)>>(
             }
             *r = new_cost + 1;
             parent[next as usize] = cell as u32;
-            open.push(Open { estimated: new_cost + heuristic(&next), cost: new_cost, cell: next });
+            // Never below the estimate just popped, which a radix heap
+            // requires; with a consistent heuristic this changes nothing.
+            open.push(Reverse((new_cost + heuristic(&next)).max(estimated)), (next, new_cost));
         }
     }
     None
@@ -398,14 +385,13 @@ mod tests {
 
     proptest::proptest! {
         #[test]
-        fn the_flat_search_finds_the_pathfinding_crates_path(
+        fn the_flat_search_finds_a_path_as_cheap_as_the_pathfinding_crates(
             w in 1u64..24,
             h in 1u64..24,
             costs in proptest::collection::vec(0u64..12, 576),
             ends in (0u64..576, 0u64..576),
         ) {
-            // Cost 0 is a wall; ties are frequent with so few cost levels,
-            // which is what the order of the open list decides.
+            // Cost 0 is a wall; ties are frequent with so few cost levels.
             let n = w * h;
             let (start, goal) = (ends.0 % n, ends.1 % n);
             let successors = |&c: &u64| {
@@ -430,7 +416,19 @@ mod tests {
             };
             let ours = astar_grid(n as usize, start, goal, successors, heuristic);
             let theirs = pathfinding::directed::astar::astar(&start, successors, heuristic, |&c| c == goal);
-            proptest::prop_assert_eq!(ours, theirs);
+            proptest::prop_assert_eq!(ours.as_ref().map(|o| o.1), theirs.map(|t| t.1), "the same optimal cost");
+            if let Some((path, cost)) = ours {
+                // A real path: start to goal, each step a successor, its
+                // steps summing to the cost reported.
+                proptest::prop_assert_eq!((path[0], *path.last().unwrap()), (start, goal));
+                let mut sum = 0;
+                for pair in path.windows(2) {
+                    let step = successors(&pair[0]).into_iter().find(|s| s.0 == pair[1]);
+                    proptest::prop_assert!(step.is_some(), "{} -> {} is not a step", pair[0], pair[1]);
+                    sum += step.unwrap().1;
+                }
+                proptest::prop_assert_eq!(sum, cost);
+            }
         }
     }
 

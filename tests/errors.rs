@@ -78,6 +78,10 @@ fn grids_too_large_for_memory() {
     })
     .unwrap_err();
     assert!(matches!(e, VoxelMapError::TooLarge { .. }), "{e}");
+    // A subnormal voxel size (found by fuzzing a saved map) is too large
+    // as well, not an overflow.
+    let e = VoxelMap::new(VoxelMapConfig { voxel_size: 1e-320, ..Default::default() }).unwrap_err();
+    assert!(matches!(e, VoxelMapError::TooLarge { .. }), "{e}");
 }
 
 #[test]

@@ -41,6 +41,12 @@ pub fn all() -> Vec<Target> {
         Target { name: "map_server", about: "a map_server YAML and its PGM", seeds: map_seeds, run: map_server },
         Target { name: "node_config", about: "the ROS 2 node's TOML", seeds: node_config_seeds, run: node_config },
         Target {
+            name: "voxel_map_file",
+            about: "a saved voxel map: load, fuse a frame, save, export .bt",
+            seeds: voxel_map_file_seeds,
+            run: voxel_map_file,
+        },
+        Target {
             name: "ros2_messages",
             about: "CDR messages on every topic into the node's core",
             seeds: message_seeds,
@@ -201,6 +207,30 @@ fn map_server(bytes: &[u8]) {
     if let Ok(grid) = plantnav::costmap::load_map_server(&dir.join("map.yaml")) {
         assert_eq!(grid.data.len(), grid.geometry.len());
     }
+}
+
+fn voxel_map_file_seeds() -> Vec<Vec<u8>> {
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).expect("default config");
+    let k = PinholeIntrinsics::from_fov(1.2, 32, 24).expect("camera");
+    let frame = aisle_scene().render(&k, &aisle_camera_pose(), 4, 0.85, 0.0).expect("frame");
+    map.integrate(&frame).expect("fuses");
+    let path = scratch().join(format!("seed-{}.pnvm", thread_tag()));
+    map.save(&path).expect("saves");
+    vec![std::fs::read(path).unwrap_or_default()]
+}
+
+fn voxel_map_file(bytes: &[u8]) {
+    let path = scratch_file("map.pnvm", bytes);
+    let Ok(mut map) = VoxelMap::load(&path) else { return };
+    // A loaded map behaves as one built by fusion: it fuses, saves, reloads
+    // the same, and exports.
+    let k = PinholeIntrinsics::from_fov(1.2, 32, 24).expect("camera");
+    let frame = aisle_scene().render(&k, &aisle_camera_pose(), 4, 0.85, 1.0).expect("frame");
+    let _ = map.integrate(&frame);
+    map.save(&path).expect("a loaded map saves");
+    let again = VoxelMap::load(&path).expect("a saved map loads");
+    assert_eq!(again.len(), map.len());
+    let _ = map.write_octomap_bt(&path.with_extension("bt"));
 }
 
 fn node_config_seeds() -> Vec<Vec<u8>> {

@@ -686,7 +686,7 @@ impl World {
         let aabbs: Vec<_> = primitives.iter().map(|p| p.shape.compute_aabb(&p.pose)).collect();
         Ok(Self {
             ground,
-            bvh: Bvh::from_leaves(BvhBuildStrategy::Ploc, &aabbs),
+            bvh: Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs),
             blocking: (!blocking.is_empty()).then(|| Compound::new(blocking)),
             primitives,
         })

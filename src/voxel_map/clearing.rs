@@ -110,12 +110,84 @@ pub(super) fn missed_by_walk(
 /// Edge of the tiles over which the deepest ray end is kept, pixels.
 const TILE: i64 = 8;
 
+/// Where a box lands in the image: the pixel rectangle its corners span
+/// (all pixels when it reaches behind the image plane) and its nearest
+/// corner's depth; `None` when no pixel centre sees it.
+struct Footprint {
+    cols: (i64, i64),
+    rows: (i64, i64),
+    z_min: f64,
+}
+
+/// The view of one frame's rays for the projective test.
+struct Projector<'a> {
+    rays: &'a FrameRays<'a>,
+    t_camera_map: Isometry3<f64>,
+    /// Per 8 × 8 tile, the deepest ray end (−∞ for none).
+    tile_max: &'a [f32],
+    tiles_wide: i64,
+}
+
+impl Projector<'_> {
+    fn footprint(&self, mins: &Point3<f64>, maxs: &Point3<f64>) -> Option<Footprint> {
+        let k = self.rays.intrinsics;
+        let (w, h) = (k.width as i64, k.height as i64);
+        // The projection of a convex box is the hull of its corners.
+        let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        let mut behind = 0;
+        let mut z_min = f64::INFINITY;
+        for c in 0..8 {
+            let corner = Point3::new(
+                if c & 1 == 0 { mins.x } else { maxs.x },
+                if c & 2 == 0 { mins.y } else { maxs.y },
+                if c & 4 == 0 { mins.z } else { maxs.z },
+            );
+            let p = self.t_camera_map * corner;
+            z_min = z_min.min(p.z);
+            if p.z <= 1e-9 {
+                behind += 1;
+                continue;
+            }
+            let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        }
+        if behind == 8 {
+            return None;
+        }
+        let (c0, r0, c1, r1) = if behind > 0 {
+            // The box reaches behind the image plane, right at the camera: try every pixel.
+            (0, 0, w - 1, h - 1)
+        } else {
+            // Pixel centres at col + ½ inside [u0, u1].
+            (
+                (u0 - 0.5).ceil().max(0.0) as i64,
+                (v0 - 0.5).ceil().max(0.0) as i64,
+                ((u1 - 0.5).floor() as i64).min(w - 1),
+                ((v1 - 0.5).floor() as i64).min(h - 1),
+            )
+        };
+        (c0 <= c1 && r0 <= r1).then_some(Footprint { cols: (c0, c1), rows: (r0, r1), z_min })
+    }
+
+    /// Whether every ray in the footprint ends before the box begins: a
+    /// ray's parameter is its camera-frame depth, so a ray that ends at
+    /// depth `t_end` cannot reach a box whose nearest corner lies deeper.
+    fn occluded(&self, f: &Footprint) -> bool {
+        let deepest = (f.rows.0 / TILE..=f.rows.1 / TILE)
+            .flat_map(|tr| (f.cols.0 / TILE..=f.cols.1 / TILE).map(move |tc| (tr, tc)))
+            .map(|(tr, tc)| self.tile_max[(tr * self.tiles_wide + tc) as usize])
+            .fold(f32::NEG_INFINITY, f32::max);
+        f64::from(deepest) <= f.z_min
+    }
+}
+
 /// Projective: the candidates that the segment of some pixel's ray crosses.
 ///
-/// A ray's parameter is its camera-frame depth, so a ray that ends at depth
-/// `t_end` cannot reach a box whose nearest corner lies deeper. The deepest
-/// ray end per 8 × 8 tile rejects most occluded voxels before any pixel is
-/// looked at.
+/// Candidates come block by block (8³ voxels); a block that no pixel sees,
+/// or that every ray in its footprint ends before, is passed over whole,
+/// which is what keeps rows behind rows cheap. Then, per voxel, the
+/// deepest ray end per 8 × 8 tile rejects most occluded voxels before any
+/// pixel is looked at.
 pub(super) fn missed_by_projection(
     rays: &FrameRays<'_>,
     candidates: &[VoxelKey],
@@ -133,71 +205,42 @@ pub(super) fn missed_by_projection(
             *tile = tile.max(t);
         }
     }
-    let t_camera_map = rays.t_map_camera.inverse();
+    let view = Projector { rays, t_camera_map: rays.t_map_camera.inverse(), tile_max, tiles_wide: tw };
     let r = rays.t_map_camera.rotation.to_rotation_matrix().into_inner();
     let o = Point3::from(rays.t_map_camera.translation.vector);
     let s = rays.voxel_size;
-    let (w, h) = (k.width as i64, k.height as i64);
-    for &key in candidates {
-        let mins = Point3::new(f64::from(key.x) * s, f64::from(key.y) * s, f64::from(key.z) * s);
-        let maxs = mins + nalgebra::Vector3::repeat(s);
-        // Pixel footprint: the box's corners projected (the projection of a
-        // convex box is the hull of its corners).
-        let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-        let mut behind = 0;
-        let mut z_min = f64::INFINITY;
-        for c in 0..8 {
-            let corner = Point3::new(
-                if c & 1 == 0 { mins.x } else { maxs.x },
-                if c & 2 == 0 { mins.y } else { maxs.y },
-                if c & 4 == 0 { mins.z } else { maxs.z },
-            );
-            let p = t_camera_map * corner;
-            z_min = z_min.min(p.z);
-            if p.z <= 1e-9 {
-                behind += 1;
+    let w = k.width as i64;
+    let corner =
+        |k: VoxelKey, edge: f64| Point3::new(f64::from(k.x) * edge, f64::from(k.y) * edge, f64::from(k.z) * edge);
+    for run in candidates.chunk_by(|a, b| block_of(*a) == block_of(*b)) {
+        let block = corner(block_of(run[0]), s * f64::from(BLOCK));
+        let block_max = block + nalgebra::Vector3::repeat(s * f64::from(BLOCK));
+        if view.footprint(&block, &block_max).is_none_or(|f| view.occluded(&f)) {
+            continue;
+        }
+        for &key in run {
+            let mins = corner(key, s);
+            let maxs = mins + nalgebra::Vector3::repeat(s);
+            let Some(f) = view.footprint(&mins, &maxs) else { continue };
+            if view.occluded(&f) {
                 continue;
             }
-            let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
-            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
-        }
-        if behind == 8 {
-            continue;
-        }
-        let (c0, r0, c1, r1) = if behind > 0 {
-            // The box reaches behind the image plane, right at the camera: try every pixel.
-            (0, 0, w - 1, h - 1)
-        } else {
-            // Pixel centres at col + ½ inside [u0, u1].
-            (
-                (u0 - 0.5).ceil().max(0.0) as i64,
-                (v0 - 0.5).ceil().max(0.0) as i64,
-                ((u1 - 0.5).floor() as i64).min(w - 1),
-                ((v1 - 0.5).floor() as i64).min(h - 1),
-            )
-        };
-        if c0 > c1 || r0 > r1 {
-            continue;
-        }
-        let deepest = (r0 / TILE..=r1 / TILE)
-            .flat_map(|tr| (c0 / TILE..=c1 / TILE).map(move |tc| (tr, tc)))
-            .map(|(tr, tc)| tile_max[(tr * tw + tc) as usize])
-            .fold(f32::NEG_INFINITY, f32::max);
-        if f64::from(deepest) <= z_min {
-            continue;
-        }
-        'pixels: for row in r0..=r1 {
-            for col in c0..=c1 {
-                let t_end = rays.t_end[(row * w + col) as usize];
-                if t_end.is_nan() || f64::from(t_end) <= z_min {
-                    continue;
-                }
-                let ray_c =
-                    nalgebra::Vector3::new(((col as f64) + 0.5 - k.cx) / k.fx, ((row as f64) + 0.5 - k.cy) / k.fy, 1.0);
-                let d = r * ray_c;
-                if segment_crosses_box(&o, &d, f64::from(t_end), &mins, &maxs) {
-                    missed.push(key);
-                    break 'pixels;
+            'pixels: for row in f.rows.0..=f.rows.1 {
+                for col in f.cols.0..=f.cols.1 {
+                    let t_end = rays.t_end[(row * w + col) as usize];
+                    if t_end.is_nan() || f64::from(t_end) <= f.z_min {
+                        continue;
+                    }
+                    let ray_c = nalgebra::Vector3::new(
+                        ((col as f64) + 0.5 - k.cx) / k.fx,
+                        ((row as f64) + 0.5 - k.cy) / k.fy,
+                        1.0,
+                    );
+                    let d = r * ray_c;
+                    if segment_crosses_box(&o, &d, f64::from(t_end), &mins, &maxs) {
+                        missed.push(key);
+                        break 'pixels;
+                    }
                 }
             }
         }

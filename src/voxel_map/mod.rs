@@ -166,7 +166,8 @@ impl VoxelMapConfig {
             return Err(VoxelMapError::BadNoReturnClearing { near, far, ray });
         }
         self.sensor.validate().map_err(VoxelMapError::BadSensorModel)?;
-        let cells = (2.0 * ray / self.voxel_size).ceil() as u64 + 3;
+        // Saturating: a subnormal voxel size makes the ratio infinite.
+        let cells = ((2.0 * ray / self.voxel_size).ceil() as u64).saturating_add(3);
         let bits = cells.saturating_mul(cells).saturating_mul(cells);
         if bits > MAX_CLEARING_BITS {
             return Err(VoxelMapError::TooLarge { cells, bits });
