@@ -17,13 +17,14 @@ use std::time::Instant;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::{Point2, Point3};
-use plantnav::camera::{PinholeIntrinsics, optical_pose};
+use nalgebra::Point2;
+use plantnav::camera::PinholeIntrinsics;
 use plantnav::frame::Frame;
-use plantnav::navigator::{BasePose, Navigator, NavigatorConfig};
+use plantnav::navigator::{BasePose, Navigator};
 use plantnav::stats::{median, peak_resident_bytes, quantile};
+use plantnav_sim::house::{LENGTH, ROWS, WIDTH, camera_pose, drive, house, navigator_config};
 use plantnav_sim::oracle::OracleModel;
-use plantnav_sim::{CameraRig, ObjectSpec, Renderer, RowSpec, WorldSpec};
+use plantnav_sim::{CameraRig, Renderer};
 
 #[path = "../../benches/octomap.rs"]
 mod octomap;
@@ -33,62 +34,12 @@ struct Args {
     /// Distance between frames along an aisle, metres (0.9: 2090 frames).
     #[arg(long, default_value_t = 0.9)]
     step: f64,
+    /// Stop after this many frames (the whole drive when absent).
+    #[arg(long)]
+    frames: Option<usize>,
     /// Skip the OctoMap comparison.
     #[arg(long)]
     no_octomap: bool,
-}
-
-/// House length (x) and width (y), metres; rows run along x.
-const LENGTH: f64 = 100.0;
-const WIDTH: f64 = 40.0;
-/// Rows, 2 m apart across the house's width.
-const ROWS: usize = 20;
-
-/// The house: 20 rows 2 m apart, a heating pipe pair under each aisle's
-/// side, and a box, a pot or a shelf every 9 m at the aisles' edges.
-fn house() -> WorldSpec {
-    let mut rows = Vec::new();
-    let mut objects = Vec::new();
-    for r in 0..ROWS {
-        let y = 1.0 + 2.0 * r as f64;
-        rows.push(RowSpec {
-            from: [2.0, y],
-            to: [LENGTH - 2.0, y],
-            spacing: 0.45,
-            height: 1.1,
-            leaf_reach: 0.35,
-            variety: Default::default(),
-            end_overgrowth: 0.0,
-            end_variety: None,
-        });
-        objects.push(ObjectSpec::Pipe { from: [2.0, y + 0.55, 0.1], to: [LENGTH - 2.0, y + 0.55, 0.1], radius: 0.03 });
-    }
-    for (n, x) in (0..).zip((6..LENGTH as usize - 4).step_by(9)) {
-        let (x, y) = (x as f64, 2.0 + 2.0 * (n % (ROWS - 1)) as f64 - 0.35);
-        objects.push(match n % 3 {
-            0 => ObjectSpec::Box { at: [x, y], size: [0.4, 0.3, 0.5], yaw_deg: 0.0 },
-            1 => ObjectSpec::Pot { at: [x, y] },
-            _ => ObjectSpec::Shelf { at: [x, y], size: [0.8, 0.3, 1.2], yaw_deg: 0.0 },
-        });
-    }
-    WorldSpec { seed: 7, ground: Default::default(), rows, objects }
-}
-
-/// The drive: along each of the 19 aisles between the rows, alternating
-/// direction, `step` apart: `(x, y, yaw, end of the aisle)`.
-fn drive(step: f64) -> Vec<(f64, f64, f64, Point2<f64>)> {
-    let mut poses = Vec::new();
-    for a in 0..ROWS - 1 {
-        let y = 2.0 * (a + 1) as f64;
-        let (x0, x1, yaw) =
-            if a % 2 == 0 { (1.0, LENGTH - 1.0, 0.0) } else { (LENGTH - 1.0, 1.0, std::f64::consts::PI) };
-        let n = ((x1 - x0).abs() / step) as usize;
-        for i in 0..=n {
-            let x = x0 + (x1 - x0).signum() * step * i as f64;
-            poses.push((x, y, yaw, Point2::new(x1, y)));
-        }
-    }
-    poses
 }
 
 /// Median and p99 of one stage over a slice of the drive, ms.
@@ -100,14 +51,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let world = house().build()?;
     println!("house {LENGTH} m x {WIDTH} m, {ROWS} rows: {} primitives", world.primitives().len());
-    let mut config = NavigatorConfig::default();
-    config.costmap.origin = [-1.0, -1.0];
-    config.costmap.size = [LENGTH + 2.0, WIDTH + 2.0];
-    let mut nav = Navigator::new(config)?;
+    let mut nav = Navigator::new(navigator_config())?;
     let intrinsics = PinholeIntrinsics::from_fov(87f64.to_radians(), 320, 240)?;
     let renderer = Renderer::default();
     let oracle = OracleModel::default();
-    let poses = drive(args.step);
+    let mut poses = drive(args.step);
+    poses.truncate(args.frames.unwrap_or(usize::MAX));
     let tenth = poses.len() / 10;
     let bar = ProgressBar::new(poses.len() as u64)
         .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed}/{duration}")?);
@@ -116,7 +65,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut last_frames: Vec<Frame> = Vec::new();
     for (i, &(x, y, yaw, goal)) in poses.iter().enumerate() {
         let stamp = i as f64 / 30.0;
-        let t_map_camera = optical_pose(Point3::new(x, y, 0.6), yaw, 20f64.to_radians());
+        let t_map_camera = camera_pose(x, y, yaw);
         let clock = Instant::now();
         let rendered = renderer.render(&world, &CameraRig { intrinsics, t_map_camera }, i as u64);
         render.push(clock.elapsed().as_secs_f64() * 1e3);

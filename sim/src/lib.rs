@@ -9,6 +9,7 @@
 pub mod appearance;
 pub mod dataset;
 pub mod evaluation;
+pub mod house;
 pub mod oracle;
 pub mod person;
 pub mod render;

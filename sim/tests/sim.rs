@@ -512,3 +512,42 @@ fn outputs_that_cannot_be_written_fail_before_the_run() {
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no probe file left behind");
 }
+
+#[test]
+fn a_short_drive_into_the_whole_greenhouse_maps_it() {
+    // The short version of `--example bench_greenhouse`: the 100 m × 40 m
+    // house and the start of its drive, through the navigator.
+    use plantnav::navigator::{BasePose, Navigator};
+    use plantnav_sim::house;
+    let world = house::house().build().unwrap();
+    assert!(world.primitives().len() > 50_000, "{} primitives", world.primitives().len());
+    let poses = house::drive(0.9);
+    assert!(poses.len() >= 2000, "the whole drive is {} frames", poses.len());
+    let mut nav = Navigator::new(house::navigator_config()).unwrap();
+    let k = PinholeIntrinsics::from_fov(87f64.to_radians(), 160, 120).unwrap();
+    let oracle = OracleModel::default();
+    for (i, &(x, y, yaw, goal)) in poses.iter().take(25).enumerate() {
+        let t_map_camera = house::camera_pose(x, y, yaw);
+        let rendered = Renderer::default().render(&world, &CameraRig { intrinsics: k, t_map_camera }, i as u64);
+        let semantics = oracle.predict(&rendered, i as u64).unwrap();
+        let stamp = i as f64 / 30.0;
+        nav.set_base_pose(BasePose { position: nalgebra::Point2::new(x, y), yaw }, stamp).unwrap();
+        nav.set_goal(goal).unwrap();
+        let frame = plantnav::frame::Frame {
+            depth: rendered.depth,
+            intrinsics: k,
+            t_map_camera,
+            semantics,
+            stamp,
+            people: None,
+        };
+        let update = nav.observe_semantics(frame).unwrap();
+        assert!(update.events.is_empty(), "frame {i}: {:?}", update.events);
+        nav.plan().unwrap();
+    }
+    // 25 frames along the first aisle see both its rows.
+    let map = nav.voxel_map();
+    assert!(map.len() > 5_000, "{} voxels", map.len());
+    let lethal = nav.costmap().costs().iter().filter(|&&c| c == plantnav::costmap::LETHAL_OBSTACLE).count();
+    assert!(lethal > 100, "{lethal} lethal cells");
+}

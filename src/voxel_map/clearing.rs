@@ -208,6 +208,16 @@ pub(super) fn missed_by_projection(
     let view = Projector { rays, t_camera_map: rays.t_map_camera.inverse(), tile_max, tiles_wide: tw };
     let r = rays.t_map_camera.rotation.to_rotation_matrix().into_inner();
     let o = Point3::from(rays.t_map_camera.translation.vector);
+    // Each pixel's ray direction (map frame) inverted once per frame: a
+    // footprint's pixels are tested many times over, and three divisions
+    // a test were most of its cost.
+    let inverse_dirs: Vec<[f64; 3]> = (0..k.height as usize * k.width as usize)
+        .map(|i| {
+            let (col, row) = ((i % k.width as usize) as f64, (i / k.width as usize) as f64);
+            let d = r * nalgebra::Vector3::new((col + 0.5 - k.cx) / k.fx, (row + 0.5 - k.cy) / k.fy, 1.0);
+            [1.0 / d.x, 1.0 / d.y, 1.0 / d.z]
+        })
+        .collect();
     let s = rays.voxel_size;
     let w = k.width as i64;
     let corner =
@@ -227,17 +237,12 @@ pub(super) fn missed_by_projection(
             }
             'pixels: for row in f.rows.0..=f.rows.1 {
                 for col in f.cols.0..=f.cols.1 {
-                    let t_end = rays.t_end[(row * w + col) as usize];
+                    let pixel = (row * w + col) as usize;
+                    let t_end = rays.t_end[pixel];
                     if t_end.is_nan() || f64::from(t_end) <= f.z_min {
                         continue;
                     }
-                    let ray_c = nalgebra::Vector3::new(
-                        ((col as f64) + 0.5 - k.cx) / k.fx,
-                        ((row as f64) + 0.5 - k.cy) / k.fy,
-                        1.0,
-                    );
-                    let d = r * ray_c;
-                    if segment_crosses_box(&o, &d, f64::from(t_end), &mins, &maxs) {
+                    if segment_crosses_box(&o, &inverse_dirs[pixel], f64::from(t_end), &mins, &maxs) {
                         missed.push(key);
                         break 'pixels;
                     }
@@ -247,25 +252,20 @@ pub(super) fn missed_by_projection(
     }
 }
 
-/// Whether `o + t·d`, `0 ≤ t < t_end`, crosses the box (slab method). The
-/// end is open, so a ray that stops on a face does not clear the voxel
-/// behind it.
-fn segment_crosses_box(
-    o: &Point3<f64>,
-    d: &nalgebra::Vector3<f64>,
-    t_end: f64,
-    mins: &Point3<f64>,
-    maxs: &Point3<f64>,
-) -> bool {
+/// Whether `o + t·d`, `0 ≤ t < t_end`, crosses the box (slab method),
+/// given `1 / d` per axis. The end is open, so a ray that stops on a face
+/// does not clear the voxel behind it.
+fn segment_crosses_box(o: &Point3<f64>, inv: &[f64; 3], t_end: f64, mins: &Point3<f64>, maxs: &Point3<f64>) -> bool {
     let (mut t0, mut t1) = (0.0f64, t_end);
     for a in 0..3 {
-        if d[a] == 0.0 {
+        if inv[a].is_infinite() {
+            // Parallel to this slab: inside it or never.
             if o[a] < mins[a] || o[a] > maxs[a] {
                 return false;
             }
             continue;
         }
-        let inv = 1.0 / d[a];
+        let inv = inv[a];
         let (ta, tb) = ((mins[a] - o[a]) * inv, (maxs[a] - o[a]) * inv);
         t0 = t0.max(ta.min(tb));
         t1 = t1.min(ta.max(tb));
