@@ -718,26 +718,26 @@ impl World {
         // them all at 0) go to the lowest index, so the answer does not
         // depend on the BVH's shape, which every other primitive changes.
         // Nodes are offered one step early so that a tie is still visited.
-        let nearest = std::cell::Cell::new((limit, usize::MAX));
+        // The nearest hit so far with its normal, so that the winner is
+        // not intersected a second time for it.
+        let nearest: std::cell::Cell<Option<RayHit>> = std::cell::Cell::new(None);
         if !self.primitives.is_empty() {
             self.bvh.find_best(
                 limit,
                 |node, best| slab(&ray.origin, &inv_dir, &node.mins(), &node.maxs(), best).next_down(),
                 |i, best| {
-                    let toi = self.cast_primitive(i as usize, &ray, best)?.0;
-                    if (toi, i as usize) < nearest.get() {
-                        nearest.set((toi, i as usize));
+                    let (toi, normal) = self.cast_primitive(i as usize, &ray, best)?;
+                    let i = i as usize;
+                    let closer = nearest.get().is_none_or(|n| (toi, i) < (n.toi, n.primitive.unwrap_or(usize::MAX)));
+                    if toi < limit && closer {
+                        nearest.set(Some(RayHit { toi, normal, primitive: Some(i) }));
                     }
                     Some(toi)
                 },
             );
         }
-        let (toi, i) = nearest.get();
-        if i != usize::MAX
-            && toi < limit
-            && let Some((_, normal)) = self.cast_primitive(i, &ray, limit)
-        {
-            best = Some(RayHit { toi, normal, primitive: Some(i) });
+        if let Some(hit) = nearest.get() {
+            best = Some(hit);
         }
         best
     }
