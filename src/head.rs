@@ -285,6 +285,13 @@ impl CosineHead {
     /// feature vector of length D, as a [`FeatureMap`](crate::scene_model::FeatureMap)
     /// holds them (the caller checks D; see [`CosineHead::check_dim`]).
     pub fn predict(&self, x: &[f32]) -> PixelPrediction {
+        self.predict_where(x, |_| true)
+    }
+
+    /// [`predict`](Self::predict) with only the imprinted rows `speaks`
+    /// admits (by row index) taking part; base rows always do, so every
+    /// pixel keeps a distribution.
+    pub fn predict_where(&self, x: &[f32], speaks: impl Fn(usize) -> bool) -> PixelPrediction {
         // Two passes (max, then sum of exponentials) keep the softmax stable
         // without a buffer; the rows are few and D is small.
         let base_best = if self.rows.iter().any(|r| r.min_margin.is_some()) {
@@ -292,7 +299,10 @@ impl CosineHead {
         } else {
             [f32::NEG_INFINITY; NUM_CLASSES]
         };
-        let logit = |row: &HeadRow| {
+        let logit = |i: usize, row: &HeadRow| {
+            if row.origin == RowOrigin::Imprinted && !speaks(i) {
+                return None;
+            }
             let c = dot(&row.weight, x);
             let rival = |m: f32| best_other_than(&base_best, row.class) + m;
             if row.min_cos.is_some_and(|t| c < t) || row.min_margin.is_some_and(|m| c < rival(m)) {
@@ -303,7 +313,7 @@ impl CosineHead {
         };
         let mut best = (f32::NEG_INFINITY, 0);
         for (i, row) in self.rows.iter().enumerate() {
-            if let Some(l) = logit(row)
+            if let Some(l) = logit(i, row)
                 && l > best.0
             {
                 best = (l, i);
@@ -311,8 +321,8 @@ impl CosineHead {
         }
         let mut probs = [0.0f32; NUM_CLASSES];
         let (mut total, mut t_mass, mut t_sum) = (0.0, 0.0, 0.0);
-        for row in &self.rows {
-            if let Some(l) = logit(row) {
+        for (i, row) in self.rows.iter().enumerate() {
+            if let Some(l) = logit(i, row) {
                 let e = (l - best.0).exp();
                 probs[row.class as usize] += e;
                 total += e;
@@ -351,14 +361,25 @@ impl CosineHead {
 
     /// The semantic image (at feature resolution) of a model output.
     pub fn semantic_image(&self, out: &SceneOutput) -> Result<SemanticImage, HeadError> {
+        self.semantic_image_where(out, |_, _| true)
+    }
+
+    /// [`semantic_image`](Self::semantic_image) with imprinted row `r`
+    /// taking part at feature pixel `i` only where `speaks(i, r)`.
+    pub fn semantic_image_where(
+        &self,
+        out: &SceneOutput,
+        speaks: impl Fn(usize, usize) -> bool,
+    ) -> Result<SemanticImage, HeadError> {
         self.check_dim(out.features.dim())?;
         let mut traversability = out.traversability.clone();
         let probs = out
             .features
             .pixels()
             .zip(&mut traversability)
-            .map(|(x, t)| {
-                let p = self.predict(x);
+            .enumerate()
+            .map(|(i, (x, t))| {
+                let p = self.predict_where(x, |r| speaks(i, r));
                 *t = (1.0 - p.traversability_mass) * *t + p.traversability_sum;
                 p.probs
             })
@@ -368,8 +389,18 @@ impl CosineHead {
 
     /// The winning row per feature pixel (imprinted rows have their own index).
     pub fn winning_rows(&self, out: &SceneOutput) -> Result<Vec<u16>, HeadError> {
+        self.winning_rows_where(out, |_, _| true)
+    }
+
+    /// [`winning_rows`](Self::winning_rows) with imprinted rows taking part
+    /// as in [`semantic_image_where`](Self::semantic_image_where).
+    pub fn winning_rows_where(
+        &self,
+        out: &SceneOutput,
+        speaks: impl Fn(usize, usize) -> bool,
+    ) -> Result<Vec<u16>, HeadError> {
         self.check_dim(out.features.dim())?;
-        Ok(out.features.pixels().map(|x| self.predict(x).row as u16).collect())
+        Ok(out.features.pixels().enumerate().map(|(i, x)| self.predict_where(x, |r| speaks(i, r)).row as u16).collect())
     }
 }
 

@@ -44,6 +44,7 @@
 
 #![warn(missing_docs)]
 
+pub mod anchors;
 pub mod atomic_file;
 pub mod camera;
 pub mod costmap;

@@ -30,6 +30,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::anchors::RowAnchors;
 use crate::frame::{Frame, SemanticClass, SemanticImage};
 use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, dot};
 use crate::imprint::{ImprintError, ImprintMethod, ImprintPair, imprint};
@@ -109,6 +110,11 @@ pub struct RefineConfig {
     /// default: measured, it keeps people out of the rows but clears fewer
     /// blockages (README, "The scenario suite").
     pub train_before_touch: bool,
+    /// An imprinted row speaks only where a pixel's surface lies within
+    /// this many metres of the voxels whose touch taught it (see
+    /// [`crate::anchors`]); rows a loaded head brought speak nowhere.
+    /// `inf` turns this off: every row speaks everywhere.
+    pub anchor_radius: f64,
 }
 
 impl Default for RefineConfig {
@@ -125,6 +131,7 @@ impl Default for RefineConfig {
             max_rival_cos: 0.94,
             max_object_share: 0.4,
             train_before_touch: false,
+            anchor_radius: 2.0,
         }
     }
 }
@@ -160,6 +167,12 @@ impl RefineConfig {
         }
         if !(self.min_margin.is_finite() && (0.0..=1.0).contains(&self.min_margin)) {
             return Err(RefineError::Config(format!("min_margin {} must lie in [0, 1]", self.min_margin)));
+        }
+        if self.anchor_radius.is_nan() || self.anchor_radius <= 0.0 {
+            return Err(RefineError::Config(format!(
+                "anchor_radius {} must be > 0 metres (inf turns anchoring off)",
+                self.anchor_radius
+            )));
         }
         let g = self.guard.max_outside_change;
         if !(g.is_finite() && (0.0..=1.0).contains(&g)) {
@@ -310,6 +323,8 @@ pub struct Refiner {
     /// With `train_before_touch`: the cached frames from before the first
     /// hand since the last refinement came, oldest first.
     before: Vec<Keyframe>,
+    /// Where each imprinted row may speak.
+    anchors: RowAnchors,
 }
 
 impl std::fmt::Debug for Refiner {
@@ -322,18 +337,6 @@ impl std::fmt::Debug for Refiner {
             .field("touched_voxels", &self.touched.len())
             .finish()
     }
-}
-
-/// The frame the voxel map fuses for a keyframe under `head`.
-pub fn frame_for(head: &CosineHead, k: &Keyframe) -> Result<Frame, HeadError> {
-    Ok(Frame {
-        depth: k.depth.clone(),
-        intrinsics: k.intrinsics,
-        t_map_camera: k.t_map_camera,
-        semantics: head.semantic_image(&k.output)?,
-        stamp: k.stamp,
-        people: k.people.clone(),
-    })
 }
 
 /// Pixels around a detected person that training masks leave out too:
@@ -369,13 +372,28 @@ pub fn training_mask(
     features: &FeatureMap,
     traversability: Option<&[f32]>,
     interaction: &[bool],
+    size: (u32, u32),
+    mode: MaskMode,
+) -> Vec<f32> {
+    training_mask_where(head, features, traversability, interaction, size, mode, |_, _| true)
+}
+
+/// [`training_mask`] with imprinted rows taking part as `speaks(pixel, row)`
+/// says (see [`crate::anchors`]): what the head calls plant is what it
+/// calls plant there.
+pub fn training_mask_where(
+    head: &CosineHead,
+    features: &FeatureMap,
+    traversability: Option<&[f32]>,
+    interaction: &[bool],
     (width, height): (u32, u32),
     mode: MaskMode,
+    speaks: impl Fn(usize, usize) -> bool,
 ) -> Vec<f32> {
     let stride = (width / features.width()).max(1);
     let mut m = coverage(interaction, width, height, stride);
     for (i, (w, x)) in m.iter_mut().zip(features.pixels()).enumerate() {
-        let p = head.predict(x);
+        let p = head.predict_where(x, |r| speaks(i, r));
         let passable = |t: f32| (1.0 - p.traversability_mass) * t + p.traversability_sum >= PASSABLE;
         let plant = p.is_plant() && traversability.is_none_or(|t| passable(t[i]));
         let keep = match mode {
@@ -399,6 +417,7 @@ impl Refiner {
         config.validate()?;
         Ok(Self {
             config,
+            anchors: RowAnchors::new(config.anchor_radius, head.rows().len()),
             head,
             cache: KeyframeCache::new(config.keyframes),
             touches: Vec::new(),
@@ -422,15 +441,39 @@ impl Refiner {
         &self.cache
     }
 
-    /// The semantic image of a keyframe under the current head.
+    /// Where each imprinted row may speak.
+    pub fn anchors(&self) -> &RowAnchors {
+        &self.anchors
+    }
+
+    /// The semantic image of a keyframe under the current head, each
+    /// imprinted row speaking only near its anchors.
     pub fn semantics(&self, k: &Keyframe) -> Result<SemanticImage, HeadError> {
-        self.head.semantic_image(&k.output)
+        self.anchors.semantic_image(&self.head, k)
+    }
+
+    /// The winning row per feature pixel of a keyframe, as in
+    /// [`semantics`](Self::semantics).
+    pub fn winning_rows(&self, k: &Keyframe) -> Result<Vec<u16>, HeadError> {
+        self.anchors.winning_rows(&self.head, k)
+    }
+
+    /// The frame the voxel map fuses for a keyframe.
+    pub fn frame_for(&self, k: &Keyframe) -> Result<Frame, HeadError> {
+        Ok(Frame {
+            depth: k.depth.clone(),
+            intrinsics: k.intrinsics,
+            t_map_camera: k.t_map_camera,
+            semantics: self.semantics(k)?,
+            stamp: k.stamp,
+            people: k.people.clone(),
+        })
     }
 
     /// Caches a frame for replay and returns the frame to fuse; a frame
     /// whose parts disagree (sizes, pose, stamp) is an error and not cached.
     pub fn observe(&mut self, k: Keyframe) -> Result<Frame, HeadError> {
-        let frame = frame_for(&self.head, &k)?;
+        let frame = self.frame_for(&k)?;
         frame.validate()?;
         self.cache.push(k);
         Ok(frame)
@@ -489,6 +532,7 @@ impl Refiner {
     /// replays the cache through the new head.
     pub fn replace_head(&mut self, head: CosineHead, map: &mut VoxelMap) -> Result<(), RefineError> {
         self.head.check_dim(head.dim())?;
+        self.anchors = RowAnchors::new(self.config.anchor_radius, head.rows().len());
         self.head = head;
         self.forget_touches();
         self.replay(map)?;
@@ -543,13 +587,14 @@ impl Refiner {
                 let k = &t.keyframe;
                 let (w, h) = (k.depth.width(), k.depth.height());
                 let o = &k.output;
-                let mut m = training_mask(
+                let mut m = training_mask_where(
                     &self.head,
                     &o.features,
                     Some(&o.traversability),
                     &without_people(if own_masks { &t.mask } else { &union }, k),
                     (w, h),
                     self.config.mask_mode,
+                    self.anchors.speaker(k),
                 );
                 for (w, x) in m.iter_mut().zip(o.features.pixels()).filter(|(w, _)| **w > 0.0) {
                     let c = self.head.rival_cos(x, SemanticClass::Plant);
@@ -606,7 +651,9 @@ impl Refiner {
             GuardDecision::Accepted { .. } | GuardDecision::Narrowed { .. } => {
                 new_row.min_cos =
                     if let GuardDecision::Narrowed { min_cos, .. } = guard { Some(min_cos) } else { None };
-                Some(self.head.push_row(new_row)?)
+                let row = self.head.push_row(new_row)?;
+                self.anchors.anchor(row, touched.iter().map(|&key| map.centre_of(key)));
+                Some(row)
             }
         };
         let clock = Instant::now();
@@ -641,25 +688,28 @@ impl Refiner {
         let weight = &row.weight;
         // The head with the row as it would be added (margin included).
         let mut candidate = self.head.clone();
-        if candidate.push_row(row.clone()).is_err() {
+        let Ok(new_row) = candidate.push_row(row.clone()) else {
             return GuardDecision::Rejected { outside_change: 1.0 };
-        }
+        };
         // Per outside pixel that is not plant now and that the row would turn plant: its cosine.
         let mut flips: Vec<f32> = Vec::new();
         let mut outside = 0usize;
         for k in self.cache.frames() {
             let mask = mask_of_voxels(map, touched, &k.depth, &k.intrinsics, &k.t_map_camera);
             let cov = coverage(&mask, k.depth.width(), k.depth.height(), stride_of(k));
-            for (x, c) in k.output.features.pixels().zip(&cov) {
+            let speaks = self.anchors.speaker(k);
+            for (i, (x, c)) in k.output.features.pixels().zip(&cov).enumerate() {
                 if *c > 0.0 {
                     continue;
                 }
                 outside += 1;
-                let now = self.head.predict(x);
+                // What the map is told now; the new row is judged as if it
+                // spoke everywhere, as a reloaded head's rows once did.
+                let now = self.head.predict_where(x, |r| speaks(i, r));
                 if now.is_plant() {
                     continue;
                 }
-                if candidate.predict(x).is_plant() {
+                if candidate.predict_where(x, |r| r == new_row || speaks(i, r)).is_plant() {
                     flips.push(dot(weight, x));
                 }
             }
@@ -684,7 +734,7 @@ impl Refiner {
 
     /// Re-fuses every cached keyframe's semantics under the current head.
     pub fn replay(&self, map: &mut VoxelMap) -> Result<usize, RefineError> {
-        let frames: Vec<Frame> = self.cache.frames().map(|k| frame_for(&self.head, k)).collect::<Result<_, _>>()?;
+        let frames: Vec<Frame> = self.cache.frames().map(|k| self.frame_for(k)).collect::<Result<_, _>>()?;
         Ok(map.replay_semantics(&frames)?)
     }
 
@@ -693,6 +743,7 @@ impl Refiner {
         if self.head.pop_imprinted().is_none() {
             return Ok(false);
         }
+        self.anchors.truncate(self.head.rows().len());
         self.replay(map)?;
         Ok(true)
     }

@@ -71,7 +71,11 @@ impl RowEnd {
 
     /// A navigator that has seen `frames` frames from the start, with a goal behind the leaves.
     fn navigator(&self, frames: usize) -> Navigator<'static> {
-        let mut nav = Navigator::new(config()).unwrap().with_head(toy_head()).unwrap();
+        self.navigator_with(config(), frames)
+    }
+
+    fn navigator_with(&self, config: NavigatorConfig, frames: usize) -> Navigator<'static> {
+        let mut nav = Navigator::new(config).unwrap().with_head(toy_head()).unwrap();
         nav.set_goal(Point2::new(2.8, 0.0)).unwrap();
         for i in 0..frames {
             self.step(&mut nav, i as f64 * DT);
@@ -140,7 +144,10 @@ fn a_touch_clears_the_leaves_and_keeps_the_walls() {
 #[test]
 fn stuck_then_unstuck_follows_the_path() {
     let s = row_end();
-    let mut nav = s.navigator(2);
+    // Anchoring off, so that a reloaded row speaks again (see below).
+    let mut c = config();
+    c.refine.anchor_radius = f64::INFINITY;
+    let mut nav = s.navigator_with(c, 2);
     let events = nav.plan().unwrap().events;
     assert!(matches!(events.as_slice(), [NavEvent::Stuck(_)]), "{:?}", kinds(&events));
     s.touch(&mut nav, 1.0);
@@ -302,8 +309,22 @@ fn reset_and_the_head_round_trip() {
     assert!(nav.voxel_map().is_empty() && nav.goal().is_none());
     assert_eq!(nav.head().unwrap().imprinted_rows(), 1, "reset keeps the head");
 
-    // A fresh navigator with the saved head sees the leaves as passable at once.
+    // A fresh navigator with the saved head: its row has no anchor in this
+    // map, so the leaves stay lethal until a touch here teaches again.
     let mut fresh = s.navigator(0);
+    fresh.load_head(&path).unwrap();
+    for i in 0..3 {
+        s.step(&mut fresh, f64::from(i) * DT);
+    }
+    assert_eq!(fresh.head().unwrap().imprinted_rows(), 1);
+    assert!(lethal(&fresh, LEAVES.0, LEAVES.1) && lethal(&fresh, WALL.0, WALL.1));
+    fresh.plan().unwrap();
+    s.touch(&mut fresh, 1.0);
+    assert!(!lethal(&fresh, LEAVES.0, LEAVES.1) && lethal(&fresh, WALL.0, WALL.1));
+    // With anchoring off, the saved head sees the leaves as passable at once.
+    let mut c = config();
+    c.refine.anchor_radius = f64::INFINITY;
+    let mut fresh = s.navigator_with(c, 0);
     fresh.load_head(&path).unwrap();
     for i in 0..3 {
         s.step(&mut fresh, f64::from(i) * DT);

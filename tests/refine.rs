@@ -63,8 +63,12 @@ fn touched(map: &VoxelMap, s: &Scene, k: &Keyframe) -> Vec<VoxelKey> {
 }
 
 fn run(config: RefineConfig) -> (Refiner, VoxelMap, Scene) {
-    let s = scene();
-    let mut refiner = Refiner::new(base_head(), config).unwrap();
+    run_in(scene(), base_head(), config)
+}
+
+/// Three cached and fused frames of `s` under `head`.
+fn run_in(s: Scene, head: CosineHead, config: RefineConfig) -> (Refiner, VoxelMap, Scene) {
+    let mut refiner = Refiner::new(head, config).unwrap();
     let mut map = VoxelMap::new(VoxelMapConfig { voxel_size: 0.05, ..Default::default() }).unwrap();
     for i in 0..3 {
         let frame = refiner.observe(keyframe(&s, f64::from(i))).unwrap();
@@ -231,4 +235,58 @@ fn trained_before_the_touch_with_no_earlier_view_nothing_is_imprinted() {
     let e = refiner.refine(&mut map).unwrap_err();
     assert!(matches!(e, plantnav::refine::RefineError::NoCleanView), "{e}");
     assert_eq!(refiner.head().imprinted_rows(), 0);
+}
+
+/// The scene with a second patch of the same unfamiliar plant (the same
+/// features) about 2.9 m from where the hand touches the first.
+fn scene_with_far_plant() -> Scene {
+    let Scene { k, scene, plant } = scene();
+    let far = LabelledBox::new([4.4, -2.4, 0.0], [4.8, -1.8, 0.8], SemanticClass::Plant, 0.2);
+    Scene { k, scene: scene.with_box(far), plant }
+}
+
+/// Costs of the near plant, the far plant and the box.
+fn near_far_box(map: &mut VoxelMap) -> [Option<u8>; 3] {
+    let mut c = LayeredCostmap::new(CostmapGeometry::new(-0.5, -3.0, 0.05, 120, 120).unwrap());
+    c.add_layer(PlantLayer::new(Default::default())).add_layer(InflationLayer::new(Default::default()));
+    c.update(map);
+    [c.master().cost_at(2.05, -0.25), c.master().cost_at(4.42, -2.1), c.master().cost_at(2.05, 0.55)]
+}
+
+#[test]
+fn a_row_speaks_only_near_its_touch_and_a_reloaded_row_nowhere() {
+    const L: Option<u8> = Some(LETHAL_OBSTACLE);
+    let (mut refiner, mut map, s) = run_in(scene_with_far_plant(), base_head(), RefineConfig::default());
+    assert_eq!(near_far_box(&mut map), [L, L, L], "both patches are misread before the touch");
+    touch_the_plant(&mut refiner, &mut map, &s);
+    let report = refiner.refine(&mut map).unwrap();
+    assert_eq!(report.row, Some(3));
+    assert_eq!(refiner.anchors().radius(), 2.0);
+    assert!(!refiner.anchors().of(3).is_empty(), "the row is anchored where the hand touched");
+    assert_eq!(
+        near_far_box(&mut map),
+        [Some(50), L, L],
+        "the touched patch is passable; the same features 2.9 m away are not vouched for"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("refined.json");
+    refiner.save_head(&path).unwrap();
+    let refined = CosineHead::load(&path).unwrap();
+
+    // The saved head in a new session: its row speaks nowhere until a
+    // touch there teaches again, so nothing turns passable by itself.
+    let (again, mut map, s) = run_in(scene_with_far_plant(), refined.clone(), RefineConfig::default());
+    assert!(!again.anchors().any());
+    assert_eq!(near_far_box(&mut map), [L, L, L], "a reloaded row frees nothing");
+    let (mut again, mut map, _) = (again, map, s);
+    touch_the_plant(&mut again, &mut map, &scene_with_far_plant());
+    assert_eq!(again.refine(&mut map).unwrap().row, Some(4), "a touch here teaches a row of its own");
+    assert_eq!(near_far_box(&mut map)[0], Some(50));
+
+    // With anchoring off, the reloaded row speaks everywhere (the old behaviour).
+    let off = RefineConfig { anchor_radius: f64::INFINITY, ..Default::default() };
+    let (_, mut map, _) = run_in(scene_with_far_plant(), refined, off);
+    assert_eq!(near_far_box(&mut map), [Some(50), Some(50), L]);
+    let e = Refiner::new(base_head(), RefineConfig { anchor_radius: f64::NAN, ..Default::default() }).unwrap_err();
+    assert!(e.to_string().contains("anchor_radius"), "{e}");
 }

@@ -1,9 +1,7 @@
 //! What a scenario run did: the report, its expectations, and how the
 //! refined head labels the ground truth.
 
-use plantnav::frame::SemanticClass;
-use plantnav::head::CosineHead;
-use plantnav::keyframes::Keyframe;
+use plantnav::frame::{SemanticClass, SemanticImage};
 use plantnav::navigator::{StuckReport, TouchIgnoredReason, describe_refinement};
 use plantnav::refine::RefineReport;
 use plantnav::touch::HandKeypoint;
@@ -310,16 +308,20 @@ impl std::fmt::Display for TruthCheck {
     }
 }
 
-/// [`TruthCheck`] of `head` on a keyframe's features against the rendered ground truth.
-pub fn check_against_truth(head: &CosineHead, k: &Keyframe, truth: &RenderedFrame) -> TruthCheck {
-    let fw = k.output.features.width();
+/// [`TruthCheck`] of a keyframe's semantics (as the refiner labels it for
+/// the map, each imprinted row speaking near its anchors) against the
+/// rendered ground truth.
+pub fn check_against_truth(semantics: &SemanticImage, truth: &RenderedFrame) -> TruthCheck {
+    let fw = semantics.width();
     let stride = (truth.width / fw).max(1);
     let (mut plant, mut total) = ([0usize; 3], [0usize; 3]);
     let (mut part_plant, mut part_total) = ([0usize; Part::ALL.len()], [0usize; Part::ALL.len()]);
     for (i, &label) in truth.labels.iter().enumerate() {
         let Some(c) = SemanticClass::from_index(label as usize) else { continue };
         let (col, row) = (i as u32 % truth.width / stride, i as u32 / truth.width / stride);
-        let is_plant = usize::from(head.predict(k.output.features.pixel((row * fw + col) as usize)).is_plant());
+        let p = semantics.class_probs(col, row);
+        // Ties go to plant, as `PixelPrediction::is_plant` has it.
+        let is_plant = usize::from(p[0] >= p[1] && p[0] >= p[2]);
         total[c as usize] += 1;
         plant[c as usize] += is_plant;
         if let Some(j) = truth.part.get(i).map(|&p| p as usize).filter(|&p| p < Part::ALL.len()) {

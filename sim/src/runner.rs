@@ -23,7 +23,7 @@ use plantnav::frame::{Frame, SemanticClass};
 use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
 use plantnav::log_sink::{EventLevel, LogSink, NullSink};
-use plantnav::navigator::{BasePose, NavEvent, Navigator, StuckReport};
+use plantnav::navigator::{BasePose, NavEvent, Navigator, NavigatorError, StuckReport};
 use plantnav::planner::PlanOutcome;
 use plantnav::scene_model::{RgbImage, SceneModel};
 use plantnav::voxel_map::VoxelMap;
@@ -417,7 +417,9 @@ impl<'a> Run<'a> {
                 }
                 let refiner = self.nav.refiner().expect("a refinement needs a refiner");
                 let latest = refiner.cache().latest().expect("the touch frame is cached");
-                self.report.refine_checks.push(check_against_truth(refiner.head(), latest, rendered));
+                self.report
+                    .refine_checks
+                    .push(check_against_truth(&refiner.semantics(latest).map_err(NavigatorError::from)?, rendered));
                 self.report.path_after_refinement.push(r.path_open);
                 self.report.cells_cleared.push(r.cells_cleared);
                 self.report.refine_reports.push(r.report);

@@ -576,8 +576,8 @@ impl<'s> Navigator<'s> {
         let head = refiner.head();
         if head.imprinted_rows() > 0 {
             let rows = head.rows();
-            let won: Vec<bool> = head
-                .winning_rows(&keyframe.output)?
+            let won: Vec<bool> = refiner
+                .winning_rows(&keyframe)?
                 .iter()
                 .map(|&r| rows[r as usize].origin == RowOrigin::Imprinted)
                 .collect();

@@ -101,3 +101,39 @@ fn suite_touches_that_show_nothing_imprint_nothing() {
         assert_eq!(r.failures(&s), Vec::<String>::new(), "{name}");
     }
 }
+
+#[test]
+fn a_head_refined_in_one_greenhouse_frees_nothing_in_another() {
+    // The report: the demo's own refined head, loaded into the
+    // scenario with a person in the aisle, planned through the person.
+    // Rows a loaded head brought speak only near a touch made in this map
+    // (`plantnav::anchors`), so with that head every real obstacle stays
+    // as the shipped head leaves it. The suite's `--cross` runs every
+    // scenario with the union of every head the suite saves.
+    let dir = tempfile::tempdir().unwrap();
+    let head_out = dir.path().join("demo_refined_head.json");
+    let demo = scenario("row_end_touch.toml");
+    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx)).unwrap();
+    let shipped_head = CosineHead::load(&shipped().head).unwrap();
+    let options = RunOptions { head_out: Some(head_out.clone()), ..Default::default() };
+    let r = run_with_model(&demo, &options, &mut NullSink, &mut model, shipped_head).unwrap();
+    assert!(r.refinements >= 1 && r.goal_reached, "the demo refines and reaches its goal");
+    let refined = CosineHead::load(&head_out).unwrap();
+    assert!(refined.imprinted_rows() >= 1);
+
+    let suite = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim_scenarios");
+    for name in ["person_in_aisle.toml", "suite/bystander_blocks_narrow_aisle.toml", "suite/crate_in_overgrowth.toml"] {
+        let s = Scenario::load(&suite.join(name)).unwrap();
+        let r = run_with_model(&s, &RunOptions::default(), &mut NullSink, &mut model, refined.clone()).unwrap();
+        print!("{r}");
+        assert!(r.obstacles_freed.is_empty(), "{name}: the reloaded head freed {:?}", r.obstacles_freed);
+        assert!(
+            r.obstacles_planned_through.is_empty(),
+            "{name}: a plan entered a real obstacle at {:?}",
+            r.obstacles_planned_through
+        );
+        for (p, state) in &r.stay_lethal {
+            assert_ne!(*state, StayLethal::NotLethal, "{name}: {p:?} at the end");
+        }
+    }
+}
