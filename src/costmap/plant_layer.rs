@@ -4,7 +4,10 @@
 //! returns) of the columns it overlaps, between `min_observed_z` and
 //! `robot_height`:
 //! - nothing observed → [`NO_INFORMATION`];
-//! - voxels only below `ground_clearance`, or ground-class voxels → [`FREE_SPACE`];
+//! - voxels only below `ground_clearance`, or ground-class voxels → [`FREE_SPACE`],
+//!   except a voxel of the floor layer (centre above 0) the head calls an
+//!   artificial object: the foot of a pot or box hidden under leaves is
+//!   [`LETHAL_OBSTACLE`] (floor returns are called ground);
 //! - in the band `[ground_clearance, robot_height]`, a plant whose fused
 //!   traversability is at least `traversable_threshold` → `passable_cost`;
 //! - any other occupied voxel in the band (an artificial object, a plant
@@ -92,6 +95,10 @@ pub struct CellEvidence {
     pub passable_plant: usize,
     /// Ground voxels and voxels below the ground clearance.
     pub free: usize,
+    /// Voxels of the floor layer (above the floor, below the ground
+    /// clearance) the head calls an artificial object: the foot of a pot or
+    /// a box under the leaves. Lethal, and never marked by a hand.
+    pub floor_object: usize,
     /// The voxels that make the cell lethal.
     pub lethal_keys: Vec<VoxelKey>,
 }
@@ -135,7 +142,9 @@ impl PlantLayer {
         let mut e = CellEvidence { min_traversability: 1.0, ..Default::default() };
         let memory = self.config.person_memory_s;
         self.for_each_counted_voxel(map, g, (i, j), |key, v, c| {
+            let floor = map.centre_of(key).z < self.config.ground_clearance;
             match (c, v.class()) {
+                (LETHAL_OBSTACLE, _) if floor => e.floor_object += 1,
                 (LETHAL_OBSTACLE, _) if v.shows_person(memory) => e.person += 1,
                 (LETHAL_OBSTACLE, SemanticClass::Plant) => {
                     e.untraversable_plant += 1;
@@ -183,7 +192,14 @@ impl PlantLayer {
                         continue;
                     }
                     let c = if zc < self.config.ground_clearance {
-                        FREE_SPACE
+                        // The floor layer is floor evidence, unless what
+                        // returned there looks like an object: the foot of
+                        // a pot or a box hidden under leaves.
+                        if zc > 0.0 && v.class() == SemanticClass::ArtificialObject {
+                            LETHAL_OBSTACLE
+                        } else {
+                            FREE_SPACE
+                        }
                     } else if v.shows_person(self.config.person_memory_s) {
                         LETHAL_OBSTACLE
                     } else {
@@ -287,5 +303,38 @@ mod tests {
         assert_eq!(layer.cell_cost(&map_with_obstacle(2), &g, 0, 0), LETHAL_OBSTACLE);
         let strict = PlantLayer::new(PlantLayerConfig { min_hits: 1, ..Default::default() });
         assert_eq!(strict.cell_cost(&map_with_obstacle(1), &g, 0, 0), LETHAL_OBSTACLE);
+    }
+
+    #[test]
+    fn the_foot_of_an_object_under_the_leaves_is_lethal_the_floor_is_not() {
+        // Passable plant at 0.5 m over the cell; in the floor layer below
+        // (0..5 cm) either the floor or the foot of a pot.
+        let g = CostmapGeometry::new(0.0, 0.0, 0.05, 2, 2).unwrap();
+        let layer = PlantLayer::new(PlantLayerConfig::default());
+        let with_floor_layer = |class: SemanticClass, z: i32| {
+            let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+            let cfg = *map.config();
+            let voxel = |class| {
+                let mut v = Voxel::unobserved(0.0);
+                for _ in 0..3 {
+                    v.fuse_occupancy(true, &cfg.sensor);
+                    v.fuse_class(&one_hot(class, 0.9), &cfg.sensor);
+                    v.fuse_traversability(0.9, &cfg.sensor);
+                }
+                v.hits = 3;
+                v
+            };
+            map.insert(VoxelKey::new(0, 0, 10), voxel(SemanticClass::Plant)).unwrap();
+            map.insert(VoxelKey::new(0, 0, z), voxel(class)).unwrap();
+            map
+        };
+        let passable = PlantLayerConfig::default().passable_cost;
+        assert_eq!(layer.cell_cost(&with_floor_layer(SemanticClass::Ground, 0), &g, 0, 0), passable);
+        let pot = with_floor_layer(SemanticClass::ArtificialObject, 0);
+        assert_eq!(layer.cell_cost(&pot, &g, 0, 0), LETHAL_OBSTACLE);
+        let e = layer.explain_cell(&pot, &g, 0, 0);
+        assert_eq!((e.floor_object, e.artificial, e.passable_plant), (1, 0, 1));
+        // Below the floor plane only floor returns land (depth noise).
+        assert_eq!(layer.cell_cost(&with_floor_layer(SemanticClass::ArtificialObject, -1), &g, 0, 0), passable);
     }
 }

@@ -173,6 +173,13 @@ pub enum BlockingCause {
         /// Lethal voxels in the column.
         voxels: usize,
     },
+    /// The foot of an object in the floor layer (a pot or a box under the
+    /// leaves, `CellEvidence::floor_object`): a hand never marks the floor
+    /// layer, so no touch changes it.
+    ObjectAtFloor {
+        /// How many voxels.
+        voxels: usize,
+    },
     /// Not lethal itself: the inflation around lethal cells nearby.
     Inflation,
     /// A person the detector sees (or saw less than
@@ -201,6 +208,7 @@ impl std::fmt::Display for BlockingCause {
                 write!(f, "{voxels} plant voxels with traversability down to {traversability:.2}")
             }
             BlockingCause::TouchRefused { voxels } => write!(f, "{voxels} voxels a touch did not free"),
+            BlockingCause::ObjectAtFloor { voxels } => write!(f, "{voxels} floor-level voxels called artificial"),
             BlockingCause::Inflation => write!(f, "inflation of lethal cells nearby"),
             BlockingCause::Person { voxels } => write!(f, "{voxels} voxels where a person is"),
         }
@@ -756,6 +764,9 @@ impl<'s> Navigator<'s> {
         if e.person > 0 {
             return BlockingCause::Person { voxels: e.person };
         }
+        if e.floor_object > 0 {
+            return BlockingCause::ObjectAtFloor { voxels: e.floor_object };
+        }
         if e.lethal_keys.iter().any(|k| self.map.get(*k).is_some_and(|v| v.interacted.is_some())) {
             return BlockingCause::TouchRefused { voxels: e.lethal_keys.len() };
         }
@@ -1012,6 +1023,7 @@ pub fn describe_stuck(e: &StuckReport) -> String {
             BlockingCause::KnownStructure => "known structure",
             BlockingCause::Unobserved => "unobserved",
             BlockingCause::TouchRefused { .. } => "a touch did not free them",
+            BlockingCause::ObjectAtFloor { .. } => "an object at the floor",
             BlockingCause::Inflation => "inflation",
             BlockingCause::Person { .. } => "a person",
         };
