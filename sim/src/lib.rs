@@ -7,6 +7,7 @@
 //! frames, the same map and the same report.
 
 pub mod appearance;
+pub mod campaign;
 pub mod dataset;
 pub mod evaluation;
 pub mod house;

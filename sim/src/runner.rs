@@ -97,6 +97,10 @@ const HELP_OVER_SECONDS: f64 = 4.0;
 /// The carrot the controller steers to, metres along the path.
 const CONTROLLER_LOOKAHEAD: f64 = 0.4;
 
+/// A blocked robot turns until the cells it names for touching lie within
+/// this angle of its heading, radians (the camera sees ±43°).
+const FACING_RAD: f64 = 0.35;
+
 /// Planned paths closer than this to a `stay_lethal` point cross it, metres.
 const CROSSING_DISTANCE: f64 = 0.1;
 
@@ -300,7 +304,7 @@ impl<'a> Run<'a> {
         self.check_obstacles();
         let (v, omega) = match &outcome {
             PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
-            PlanOutcome::Blocked(_) => (0.0, 0.0),
+            PlanOutcome::Blocked(_) => (0.0, self.turn_to_blockage().unwrap_or(0.0)),
         };
         self.ask_for_touch(world_now, &rig, &outcome, t);
         let moved = self.robot.drive(world_now, v, omega, dt);
@@ -527,10 +531,34 @@ impl<'a> Run<'a> {
         if let Some(p) = &mut self.person {
             p.call();
         }
+        // A new report gives the person the whole window to answer it.
+        self.home_since = None;
     }
 
-    /// The person touches the plant parts the robot names as blocking.
+    /// The turn rate that brings the cells the last stuck report names for
+    /// touching into view, 0 once the robot faces them (within
+    /// [`FACING_RAD`]); `None` when it names none. A robot asking for a
+    /// touch must see the hand.
+    fn turn_to_blockage(&self) -> Option<f64> {
+        let stuck = self.judge.last_stuck.as_ref()?;
+        let points: Vec<[f64; 2]> = stuck.touch_points().collect();
+        if points.is_empty() {
+            return None;
+        }
+        let n = points.len() as f64;
+        let (x, y) = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
+        let r = &self.robot;
+        let heading = (y - r.y).atan2(x - r.x);
+        let err = (heading - r.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        Some(if err.abs() <= FACING_RAD { 0.0 } else { 2.0 * err })
+    }
+
+    /// The person touches the plant parts the robot names as blocking,
+    /// once the robot faces them.
     fn ask_for_touch(&mut self, world: &World, rig: &CameraRig, outcome: &PlanOutcome, t: f64) {
+        if self.turn_to_blockage().is_some_and(|w| w != 0.0) {
+            return;
+        }
         let (PlanOutcome::Blocked(_), Some(p)) = (outcome, &mut self.person) else { return };
         if !p.wants_named_part() {
             return;
@@ -670,6 +698,10 @@ fn named_plant_part(
                 continue;
             }
             let centre = map.centre_of(key);
+            // Only what the camera sees: the robot must see the hand.
+            if rig.intrinsics.project(&(rig.t_map_camera.inverse() * centre)).is_none() {
+                continue;
+            }
             let d = centre - origin;
             let Some(hit) = world.cast_ray(&origin, &d.normalize(), d.norm() + s) else { continue };
             let at = origin + d.normalize() * hit.toi;

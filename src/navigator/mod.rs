@@ -683,17 +683,77 @@ impl<'s> Navigator<'s> {
             }
             PlanOutcome::Blocked(b) => {
                 self.path = None;
+                let cells = if self.stuck.is_none() || !self.touch_could_help {
+                    self.touchable_blockage(&b.blocking_cells)?
+                } else {
+                    b.blocking_cells.clone()
+                };
                 // Reported stuck with nothing a touch could free (a person
                 // in the way, say): say so again once a touch can help.
                 let again = self.stuck.is_some()
                     && !self.touch_could_help
-                    && b.blocking_cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable());
+                    && cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable());
                 if self.stuck.is_none() || again {
-                    events.push(self.raise_stuck(StuckReason::NoPath, &b.blocking_cells, time));
+                    events.push(self.raise_stuck(StuckReason::NoPath, &cells, time));
                 }
             }
         }
         Ok(Planned { outcome, events, plan_ms })
+    }
+
+    /// The blocking cells to report for a blockage of `cells`. The planner
+    /// blames the cheapest set of lethal cells, and that set may hold cells
+    /// no touch changes (the foot of a hidden object, cells a touch already
+    /// failed on) while another way is closed only by what a touch can
+    /// free. Those cells (with the robot's radius around them) are closed
+    /// to the blocker search, which runs again, up to [`BLOCKAGE_ROUNDS`]
+    /// times; the first blockage a touch can help with is reported, else
+    /// the planner's own.
+    fn touchable_blockage(&self, cells: &[(u32, u32)]) -> Result<Vec<(u32, u32)>, NavigatorError> {
+        let untouchable = |c: &[(u32, u32)]| -> Vec<(u32, u32)> {
+            c.iter()
+                .copied()
+                .filter(|&(i, j)| {
+                    matches!(
+                        self.blocking_cause(i, j),
+                        BlockingCause::ObjectAtFloor { .. } | BlockingCause::TouchRefused { .. }
+                    )
+                })
+                .collect()
+        };
+        let mut closing = untouchable(cells);
+        if closing.is_empty() {
+            return Ok(cells.to_vec());
+        }
+        let g = *self.costmap.master().geometry();
+        let mut hard = self.fixed.clone().unwrap_or_else(|| Costmap2D::new(g, FREE_SPACE));
+        let k = (self.config.robot.circumscribed_radius() / g.resolution).ceil() as i64;
+        let ((base, _), goal) = (self.base()?, self.goal.ok_or(NavigatorError::NotReady("goal"))?);
+        for _ in 0..BLOCKAGE_ROUNDS {
+            for &(i, j) in &closing {
+                for (di, dj) in (-k..=k).flat_map(|di| (-k..=k).map(move |dj| (di, dj))) {
+                    let (ii, jj) = (i64::from(i) + di, i64::from(j) + dj);
+                    let inside = ii >= 0 && jj >= 0 && ii < i64::from(g.width) && jj < i64::from(g.height);
+                    if inside && di * di + dj * dj <= k * k {
+                        hard.set_cost(ii as u32, jj as u32, LETHAL_OBSTACLE);
+                    }
+                }
+            }
+            let from = (base.position.x, base.position.y);
+            let Ok(PlanOutcome::Blocked(b)) =
+                self.planner.plan_with_fixed(self.costmap.master(), Some(&hard), from, (goal.x, goal.y))
+            else {
+                break;
+            };
+            if b.blocking_cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable()) {
+                return Ok(b.blocking_cells);
+            }
+            closing = untouchable(&b.blocking_cells);
+            if closing.is_empty() {
+                break;
+            }
+        }
+        Ok(cells.to_vec())
     }
 
     /// Called with the speed the controller commands: while driving faster
@@ -973,6 +1033,9 @@ impl<'s> Navigator<'s> {
 }
 
 /// Whether cell `(i, j)` is lethal in the known structure alone.
+/// Rounds of closing untouchable cells in [`Navigator::touchable_blockage`].
+const BLOCKAGE_ROUNDS: usize = 3;
+
 fn known_structure_at(fixed: Option<&Costmap2D>, i: u32, j: u32) -> bool {
     fixed.is_some_and(|f| f.cost(i, j) == LETHAL_OBSTACLE)
 }

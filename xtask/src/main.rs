@@ -1,4 +1,4 @@
-//! `cargo xtask setup | demo | test | fuzz`: the README's commands on a fresh machine.
+//! `cargo xtask setup | demo | test | fuzz | soak | campaign`: the README's commands on a fresh machine.
 //!
 //! - `setup` fetches ONNX Runtime 1.31.1 from its PyPI wheel (`pip download
 //!   --no-deps`; nothing else is reachable from many robots, and `ort`'s own
@@ -18,6 +18,9 @@
 //!   build); crashes land in `fuzz/crashes/`.
 //! - `soak [MINUTES]` runs setup, then the node's soak test (release
 //!   build, default 20 minutes).
+//! - `campaign --count N --seed S [--jobs J]` runs setup, then N generated
+//!   scenarios with the shipped network, one process each (release build;
+//!   `target/campaign/results.jsonl`, resumable, and `report.md`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -137,8 +140,14 @@ fn main() -> ExitCode {
                 minutes,
             ]))
         }),
+        Some("campaign") => setup().and_then(|_| {
+            run(cargo()
+                .args(["run", "--release", "-p", "plantnav-ort", "--example", "campaign", "--"])
+                .args(&args[1..]))
+        }),
         _ => Err(
-            "usage: cargo xtask setup | demo [ARGS] | test [ARGS] | fuzz [SECONDS] [--target NAME] | soak [MINUTES]"
+            "usage: cargo xtask setup | demo [ARGS] | test [ARGS] | fuzz [SECONDS] [--target NAME] | soak [MINUTES] \
+             | campaign --count N --seed S [--jobs J]"
                 .into(),
         ),
     };

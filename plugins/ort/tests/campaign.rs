@@ -1,0 +1,34 @@
+//! The short campaign: 10 generated greenhouse bays nobody wrote, run with
+//! the shipped network. No real-obstacle cell may be freed or entered by a
+//! plan in any of them; the rest (goals, touches) is printed, as the long
+//! campaign's report is (`cargo xtask campaign`, docs/CAMPAIGN.md).
+
+use plantnav::head::CosineHead;
+use plantnav::log_sink::NullSink;
+use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
+use plantnav_sim::campaign;
+use plantnav_sim::runner::{RunOptions, run_with_model};
+
+#[test]
+fn ten_generated_greenhouses_free_no_real_obstacle() {
+    let files = ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
+    let mut model = OrtSceneModel::load(&OrtConfig::new(files.onnx)).unwrap();
+    let head = CosineHead::load(&files.head).unwrap();
+    let (mut reachable, mut reached) = (0, 0);
+    for index in 0..10 {
+        let s = campaign::generate(1, index).unwrap();
+        let r = run_with_model(&s, &RunOptions::default(), &mut NullSink, &mut model, head.clone()).unwrap();
+        let expected = s.spec.expect.goal_reached == Some(true);
+        reachable += usize::from(expected);
+        reached += usize::from(expected && r.goal_reached);
+        println!("{}: goal {} (reachable {expected}), failures {:?}", s.spec.name, r.goal_reached, r.failures(&s));
+        assert!(r.obstacles_freed.is_empty(), "{}: freed {:?}", s.spec.name, r.obstacles_freed);
+        assert!(
+            r.obstacles_planned_through.is_empty(),
+            "{}: a plan entered {:?}",
+            s.spec.name,
+            r.obstacles_planned_through
+        );
+    }
+    println!("reachable goals reached: {reached} of {reachable}");
+}

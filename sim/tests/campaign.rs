@@ -1,0 +1,44 @@
+//! The campaign generator: deterministic, valid files the loader takes
+//! back unchanged, and expectations from the true geometry.
+
+use plantnav_sim::ObjectSpec;
+use plantnav_sim::campaign::{self, goal_reachable};
+use plantnav_sim::scenario::Scenario;
+
+#[test]
+fn generated_scenarios_are_deterministic_valid_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut turned = std::collections::BTreeSet::new();
+    for index in 0..20 {
+        let a = campaign::generate(3, index).unwrap();
+        let b = campaign::generate(3, index).unwrap();
+        assert_eq!(a.spec, b.spec, "scenario {index} is the same every time");
+        assert_eq!(a.world, b.world);
+        let path = campaign::write(&a, dir.path()).unwrap();
+        let loaded = Scenario::load(&path).unwrap();
+        assert_eq!(loaded.spec, a.spec, "the file reads back as written");
+        assert_eq!(loaded.world, a.world);
+        assert!(a.spec.expect.goal_reached.is_some() && a.spec.expect.max_touches.is_some());
+        turned.insert(a.spec.robot.start[2].rem_euclid(360.0).round() as i64);
+    }
+    assert_ne!(campaign::generate(3, 0).unwrap().world, campaign::generate(4, 0).unwrap().world);
+    assert!(turned.len() >= 3, "layouts are turned every way: {turned:?}");
+}
+
+#[test]
+fn reachability_comes_from_the_true_geometry() {
+    // Some generated bays can be crossed through leaves and some cannot;
+    // a wall across the cross aisle always closes the way.
+    let reachable: Vec<bool> =
+        (0..20).map(|i| campaign::generate(5, i).unwrap().spec.expect.goal_reached.unwrap()).collect();
+    assert!(reachable.iter().filter(|r| **r).count() >= 10, "{reachable:?}");
+    let mut s =
+        (0..20).map(|i| campaign::generate(5, i).unwrap()).find(|s| s.spec.expect.goal_reached == Some(true)).unwrap();
+    let (start, goal) = ([s.spec.robot.start[0], s.spec.robot.start[1]], s.spec.robot.goal);
+    let mid = [(start[0] + goal[0]) / 2.0, (start[1] + goal[1]) / 2.0];
+    // A wall 20 m long through the middle, across the way from start to goal.
+    let along = [goal[0] - start[0], goal[1] - start[1]];
+    let yaw_deg = along[1].atan2(along[0]).to_degrees();
+    s.world.objects.push(ObjectSpec::Box { at: mid, size: [0.2, 20.0, 1.0], yaw_deg });
+    assert!(!goal_reachable(&s, &s.world.build().unwrap()).unwrap(), "a wall across the way closes it");
+}
