@@ -210,7 +210,8 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += &format!("| processes that crashed or timed out | {crashed} |\n\n");
     let failing: Vec<&&Outcome> = all.iter().filter(|o| !o.failures.is_empty()).collect();
     if !failing.is_empty() {
-        s += "## Failures\n\n| scenario | what failed | reproduce |\n|---|---|---|\n";
+        s += "## Failures\n\nThe files are the campaign's own (the same seed writes the same ones: on another checkout run \
+              the campaign with this seed first).\n\n| scenario | what failed | reproduce |\n|---|---|---|\n";
         for o in failing {
             let what = o.failures.join("; ").replace('|', "/");
             s += &format!("| {} | {} | `cargo xtask demo -- {}` |\n", o.name, what, o.file);
