@@ -33,9 +33,9 @@ pub struct RowAnchors {
 }
 
 impl RowAnchors {
-    /// No row anchored yet: `rows` is the head's row count.
-    pub fn new(radius: f64, rows: usize) -> Self {
-        Self { radius, rows: vec![Vec::new(); rows] }
+    /// No row anchored yet.
+    pub fn new(radius: f64) -> Self {
+        Self { radius, rows: Vec::new() }
     }
 
     /// The radius rows speak within, metres.
@@ -143,7 +143,7 @@ mod tests {
 
     #[test]
     fn anchors_are_thinned_and_speak_within_the_radius() {
-        let mut a = RowAnchors::new(1.0, 3);
+        let mut a = RowAnchors::new(1.0);
         a.anchor(4, [Point3::new(0.0, 0.0, 0.5), Point3::new(0.01, 0.02, 0.51), Point3::new(0.3, 0.0, 0.5)]);
         assert_eq!(a.of(4).len(), 2, "points within one 0.1 m cube count once");
         assert!(a.speaks_at(4, &Point3::new(1.2, 0.0, 0.5)));
@@ -151,6 +151,6 @@ mod tests {
         assert!(!a.speaks_at(3, &Point3::new(0.0, 0.0, 0.5)), "a row without anchors never speaks");
         a.truncate(4);
         assert!(!a.any());
-        assert!(RowAnchors::new(f64::INFINITY, 3).speaks_at(3, &Point3::origin()), "an infinite radius is off");
+        assert!(RowAnchors::new(f64::INFINITY).speaks_at(3, &Point3::origin()), "an infinite radius is off");
     }
 }

@@ -417,7 +417,7 @@ impl Refiner {
         config.validate()?;
         Ok(Self {
             config,
-            anchors: RowAnchors::new(config.anchor_radius, head.rows().len()),
+            anchors: RowAnchors::new(config.anchor_radius),
             head,
             cache: KeyframeCache::new(config.keyframes),
             touches: Vec::new(),
@@ -532,7 +532,7 @@ impl Refiner {
     /// replays the cache through the new head.
     pub fn replace_head(&mut self, head: CosineHead, map: &mut VoxelMap) -> Result<(), RefineError> {
         self.head.check_dim(head.dim())?;
-        self.anchors = RowAnchors::new(self.config.anchor_radius, head.rows().len());
+        self.anchors = RowAnchors::new(self.config.anchor_radius);
         self.head = head;
         self.forget_touches();
         self.replay(map)?;

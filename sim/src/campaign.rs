@@ -165,7 +165,13 @@ pub fn generate(seed: u64, index: u64) -> Result<Scenario, SimError> {
         person: Some(PersonSpec {
             start: r(person_start),
             walk: Vec::new(),
-            touch: touch.into_iter().map(|t| [r([t[0], t[1]])[0], r([t[0], t[1]])[1], t[2]]).collect(),
+            touch: touch
+                .into_iter()
+                .map(|t| {
+                    let [x, y] = r([t[0], t[1]]);
+                    [x, y, t[2]]
+                })
+                .collect(),
             speed: 0.8,
             dwell: 1.5,
             wait_for_stuck: true,

@@ -319,9 +319,9 @@ pub fn check_against_truth(semantics: &SemanticImage, truth: &RenderedFrame) -> 
     for (i, &label) in truth.labels.iter().enumerate() {
         let Some(c) = SemanticClass::from_index(label as usize) else { continue };
         let (col, row) = (i as u32 % truth.width / stride, i as u32 / truth.width / stride);
-        let p = semantics.class_probs(col, row);
-        // Ties go to plant, as `PixelPrediction::is_plant` has it.
-        let is_plant = usize::from(p[0] >= p[1] && p[0] >= p[2]);
+        // Ties go to plant (the lowest channel), as `PixelPrediction::is_plant` has it.
+        let is_plant =
+            usize::from(SemanticClass::most_probable(semantics.class_probs(col, row)) == SemanticClass::Plant);
         total[c as usize] += 1;
         plant[c as usize] += is_plant;
         if let Some(j) = truth.part.get(i).map(|&p| p as usize).filter(|&p| p < Part::ALL.len()) {

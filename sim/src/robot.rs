@@ -97,6 +97,12 @@ pub struct Robot {
 }
 
 impl Robot {
+    /// The angle from the robot's heading to `target` `(x, y)`, in (−π, π].
+    pub fn heading_error(&self, target: (f64, f64)) -> f64 {
+        let heading = (target.1 - self.y).atan2(target.0 - self.x);
+        (heading - self.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+    }
+
     /// A robot at `[x, y, yaw_deg]`.
     pub fn new(spec: RobotSpec, start: [f64; 3]) -> Self {
         Self { spec, x: start[0], y: start[1], yaw: start[2].to_radians() }
@@ -152,15 +158,17 @@ impl Robot {
     }
 }
 
+/// Turn rate per radian of heading error, 1/s.
+pub const TURN_GAIN: f64 = 2.0;
+
 /// Pure pursuit on a waypoint list: the command `(v, omega)` towards the
 /// first waypoint at least `lookahead` away.
 pub fn follow(robot: &Robot, path: &[(f64, f64)], lookahead: f64) -> (f64, f64) {
     let Some(&target) = path.iter().find(|p| (p.0 - robot.x).hypot(p.1 - robot.y) >= lookahead).or(path.last()) else {
         return (0.0, 0.0);
     };
-    let heading = (target.1 - robot.y).atan2(target.0 - robot.x);
-    let err = (heading - robot.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    let omega = 2.0 * err;
+    let err = robot.heading_error(target);
+    let omega = TURN_GAIN * err;
     // Turn in place when facing away; slow down in turns.
     let v = if err.abs() > 0.8 { 0.0 } else { robot.spec.max_speed * err.cos().max(0.0) };
     (v, omega)

@@ -32,7 +32,7 @@ use crate::oracle::OracleModel;
 use crate::person::Person;
 use crate::render::{CameraRig, RenderedFrame, Renderer};
 pub use crate::report::{Report, StageTimings, StayLethal, TruthCheck, check_against_truth};
-use crate::robot::{Robot, follow};
+use crate::robot::{Robot, TURN_GAIN, follow};
 use crate::scenario::{ModelSpec, NAMED_DISTANCE, Scenario};
 use crate::{ObjectSpec, Part, SimError, World};
 pub use plantnav::navigator::StuckReason;
@@ -546,11 +546,9 @@ impl<'a> Run<'a> {
             return None;
         }
         let n = points.len() as f64;
-        let (x, y) = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
-        let r = &self.robot;
-        let heading = (y - r.y).atan2(x - r.x);
-        let err = (heading - r.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        Some(if err.abs() <= FACING_RAD { 0.0 } else { 2.0 * err })
+        let centre = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
+        let err = self.robot.heading_error(centre);
+        Some(if err.abs() <= FACING_RAD { 0.0 } else { TURN_GAIN * err })
     }
 
     /// The person touches the plant parts the robot names as blocking,
@@ -682,6 +680,7 @@ fn named_plant_part(
 ) -> Option<Point3<f64>> {
     let g = costmap.geometry();
     let origin = Point3::from(rig.t_map_camera.translation.vector);
+    let t_camera_map = rig.t_map_camera.inverse();
     let s = map.config().voxel_size;
     for &(i, j) in cells {
         let c = g.cell_centre(i, j);
@@ -699,7 +698,7 @@ fn named_plant_part(
             }
             let centre = map.centre_of(key);
             // Only what the camera sees: the robot must see the hand.
-            if rig.intrinsics.project(&(rig.t_map_camera.inverse() * centre)).is_none() {
+            if rig.intrinsics.project(&(t_camera_map * centre)).is_none() {
                 continue;
             }
             let d = centre - origin;

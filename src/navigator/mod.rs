@@ -1032,10 +1032,10 @@ impl<'s> Navigator<'s> {
     }
 }
 
-/// Whether cell `(i, j)` is lethal in the known structure alone.
 /// Rounds of closing untouchable cells in [`Navigator::touchable_blockage`].
 const BLOCKAGE_ROUNDS: usize = 3;
 
+/// Whether cell `(i, j)` is lethal in the known structure alone.
 fn known_structure_at(fixed: Option<&Costmap2D>, i: u32, j: u32) -> bool {
     fixed.is_some_and(|f| f.cost(i, j) == LETHAL_OBSTACLE)
 }
