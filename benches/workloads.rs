@@ -10,7 +10,7 @@ use plantnav::costmap::{
 };
 use plantnav::frame::Frame;
 use plantnav::synthetic::{aisle_camera_pose, aisle_scene};
-use plantnav::voxel_map::{Voxel, VoxelKey, VoxelMap, VoxelMapConfig};
+use plantnav::voxel_map::{MapStamp, Voxel, VoxelKey, VoxelMap, VoxelMapConfig};
 
 /// Eight frames of a robot driving 0.7 m into the aisle while its camera
 /// sways ±0.15 rad, at `width × height` (an 87° RGB-D camera), scene-model
@@ -45,7 +45,7 @@ pub fn warm_map(frames: &[Frame]) -> VoxelMap {
 /// Adds `n` occupied voxels 50 m and more from the aisle, in 2 m tall
 /// walls one voxel thick, as the rest of a big greenhouse would hold them.
 pub fn add_far_voxels(map: &mut VoxelMap, n: usize) {
-    let mut v = Voxel::unobserved(0.0);
+    let mut v = Voxel::unobserved(MapStamp::default());
     v.fuse_occupancy(true, &map.config().sensor);
     for i in 0..n as i32 {
         let (z, along) = (i % 40, i / 40);

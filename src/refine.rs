@@ -487,7 +487,7 @@ impl Refiner {
     pub fn touch(&mut self, map: &mut VoxelMap, keys: &[VoxelKey], k: &Keyframe) -> TouchFrameReport {
         for &key in keys {
             if let Some(v) = map.get_mut(key) {
-                v.interacted = Some(k.stamp);
+                v.mark_interacted();
             }
             self.touched.insert(key);
         }

@@ -127,10 +127,9 @@ pub fn mark_touch(
     k: &PinholeIntrinsics,
     t_map_camera: &Isometry3<f64>,
     config: &TouchConfig,
-    stamp: f64,
 ) -> Result<Option<Touch>, VoxelMapError> {
     let Some(point) = lift_keypoint(hand, depth, k, t_map_camera, config) else { return Ok(None) };
-    let keys = map.mark_interacted(&point, config.radius, stamp)?;
+    let keys = map.mark_interacted(&point, config.radius)?;
     Ok(Some(Touch { point, keys }))
 }
 
@@ -220,10 +219,10 @@ pub fn interaction_mask(
     k: &PinholeIntrinsics,
     t_map_camera: &Isometry3<f64>,
 ) -> Vec<bool> {
-    if map.iter().all(|(_, v)| v.interacted.is_none()) {
+    if map.iter().all(|(_, v)| !v.interacted()) {
         return vec![false; (depth.width() * depth.height()) as usize];
     }
-    mask_where(map, depth, k, t_map_camera, |key| map.get(key).is_some_and(|v| v.interacted.is_some()))
+    mask_where(map, depth, k, t_map_camera, |key| map.get(key).is_some_and(|v| v.interacted()))
 }
 
 /// The share of each `stride × stride` block that `mask` covers: the mask

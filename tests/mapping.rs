@@ -187,9 +187,9 @@ fn sphere_query_is_exact() {
     want.sort_unstable();
     assert!(!got.is_empty());
     assert_eq!(got, want);
-    let marked = map.mark_interacted(&centre, r, 7.0).unwrap();
+    let marked = map.mark_interacted(&centre, r).unwrap();
     assert_eq!(marked, want);
-    assert!(marked.iter().all(|&k| map.get(k).unwrap().interacted == Some(7.0)));
+    assert!(marked.iter().all(|&k| map.get(k).unwrap().interacted()));
 }
 
 #[test]

@@ -28,7 +28,7 @@ fn mapped(frames: &[Frame]) -> VoxelMap {
         map.integrate(f).unwrap();
     }
     // Some voxels with every optional stamp set.
-    map.mark_interacted(&Point3::new(1.5, 0.0, 0.3), 0.3, 0.2).unwrap();
+    map.mark_interacted(&Point3::new(1.5, 0.0, 0.3), 0.3).unwrap();
     map
 }
 
@@ -43,7 +43,7 @@ fn a_saved_map_loads_as_the_same_map_and_fuses_on_the_same() {
     let frames = frames();
     let (first, last) = frames.split_at(4);
     let mut map = mapped(first);
-    assert!(map.len() > 1000 && map.iter().any(|(_, v)| v.interacted.is_some()));
+    assert!(map.len() > 1000 && map.iter().any(|(_, v)| v.interacted()));
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("map.pnvm");
     map.save(&path).unwrap();
@@ -83,31 +83,37 @@ fn a_damaged_map_is_an_error_that_names_what_is_wrong() {
     let good = std::fs::read(&path).unwrap();
     let header_end = {
         let mut newlines = good.iter().enumerate().filter(|(_, b)| **b == b'\n');
-        newlines.nth(2).unwrap().0 + 1
+        newlines.nth(3).unwrap().0 + 1
     };
     let e = load_error(dir.path(), b"P5\n160 120\n255\n");
-    assert!(e.contains("not \"plantnav voxel map 1\""), "{e}");
+    assert!(e.contains("not \"plantnav voxel map 2\""), "{e}");
     let e = load_error(dir.path(), &good[..good.len() - 5]);
     assert!(e.contains("bytes of records"), "truncated: {e}");
     let mut bad = good.clone();
     bad.splice(header_end - 2..header_end - 1, b"99999999999".iter().copied());
     let e = load_error(dir.path(), &bad);
     assert!(e.contains("exceeds"), "huge count: {e}");
-    // The first record's occupancy log-odds (key 12 bytes, classes 12, traversability 4).
+    // The first record's occupancy log-odds (key 12 bytes, classes 4, traversability 2).
     let mut bad = good.clone();
-    bad[header_end + 28..header_end + 32].copy_from_slice(&f32::NAN.to_le_bytes());
+    bad[header_end + 18..header_end + 20].copy_from_slice(&i16::MAX.to_le_bytes());
     let e = load_error(dir.path(), &bad);
     assert!(e.contains("voxel 0") && e.contains("occupancy"), "{e}");
     let mut bad = good.clone();
-    bad[header_end + 56..header_end + 64].copy_from_slice(&f64::INFINITY.to_le_bytes());
+    bad[header_end + 23] = 0xff;
     let e = load_error(dir.path(), &bad);
-    assert!(e.contains("voxel 0") && e.contains("interacted = inf"), "{e}");
+    assert!(e.contains("voxel 0") && e.contains("flags"), "{e}");
     // The second record a copy of the first.
     let mut bad = good.clone();
-    let first = bad[header_end..header_end + 72].to_vec();
-    bad[header_end + 72..header_end + 144].copy_from_slice(&first);
+    let first = bad[header_end..header_end + 36].to_vec();
+    bad[header_end + 36..header_end + 72].copy_from_slice(&first);
     let e = load_error(dir.path(), &bad);
     assert!(e.contains("voxel 1") && e.contains("twice"), "{e}");
+    let epoch_line = good.iter().enumerate().filter(|(_, b)| **b == b'\n').nth(1).unwrap().0 + 1;
+    let mut bad = good[..epoch_line].to_vec();
+    bad.extend_from_slice(b"NaN");
+    bad.extend_from_slice(&good[good[epoch_line..].iter().position(|&b| b == b'\n').unwrap() + epoch_line..]);
+    let e = load_error(dir.path(), &bad);
+    assert!(e.contains("epoch"), "{e}");
     let text = String::from_utf8_lossy(&good[..header_end]).replace("\"voxel_size\":0.05", "\"voxel_size\":-1.0");
     let e = load_error(dir.path(), &[text.as_bytes(), &good[header_end..]].concat());
     assert!(e.contains("configuration") && e.contains("voxel_size"), "{e}");
@@ -119,6 +125,46 @@ fn a_damaged_map_is_an_error_that_names_what_is_wrong() {
     let blocked = dir.path().join("no such folder").join("map.pnvm");
     assert!(mapped(&frames()[..1]).save(&blocked).is_err());
     assert_eq!(std::fs::read(&path).unwrap(), good);
+}
+
+/// A version 1 record: key, then classes, traversability and occupancy as
+/// f32, hits and person hits as u32, and four f64 stamps.
+fn v1_record(key: [i32; 3], logs: [f32; 5], hits: [u32; 2], stamps: [f64; 4]) -> Vec<u8> {
+    let mut r = Vec::new();
+    key.iter().for_each(|v| r.extend_from_slice(&v.to_le_bytes()));
+    logs.iter().for_each(|v| r.extend_from_slice(&v.to_le_bytes()));
+    hits.iter().for_each(|v| r.extend_from_slice(&v.to_le_bytes()));
+    stamps.iter().for_each(|v| r.extend_from_slice(&v.to_le_bytes()));
+    r
+}
+
+#[test]
+fn a_version_1_map_still_loads() {
+    let config = serde_json::to_string(&VoxelMapConfig::default()).unwrap();
+    let mut bytes = format!("plantnav voxel map 1\n{config}\n2\n").into_bytes();
+    // An object voxel a touch marked, and one only a person returned from.
+    let t0 = 1.7e9;
+    bytes.extend(v1_record([1, 2, 3], [-4.0, 0.0, -2.5, -1.0, 2.0], [9, 0], [t0 + 2.0, t0, t0 + 1.0, f64::NAN]));
+    bytes.extend(v1_record([-5, 0, 1], [0.0, 0.0, 0.0, 0.0, 0.4], [2, 2], [t0 + 3.0, t0 + 2.5, f64::NAN, t0 + 3.0]));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("v1.pnvm");
+    std::fs::write(&path, &bytes).unwrap();
+    let map = VoxelMap::load(&path).unwrap();
+    assert_eq!(map.len(), 2);
+    let a = map.get(plantnav::voxel_map::VoxelKey::new(1, 2, 3)).unwrap();
+    assert_eq!(a.class(), plantnav::frame::SemanticClass::ArtificialObject);
+    assert!((a.occupancy() - plantnav::voxel_map::sigmoid(2.0)).abs() < 1e-3);
+    assert!((a.traversability() - plantnav::voxel_map::sigmoid(-1.0)).abs() < 1e-3);
+    assert!(a.interacted() && a.hits() == 9 && !a.shows_person(1.0));
+    assert!((map.seconds(a.created()) - t0).abs() < 1e-3 && (map.seconds(a.last_update()) - t0 - 2.0).abs() < 1e-3);
+    let b = map.get(plantnav::voxel_map::VoxelKey::new(-5, 0, 1)).unwrap();
+    assert!(b.only_person() && b.shows_person(0.0) && !b.interacted());
+    assert!((map.seconds(b.person_seen().unwrap()) - t0 - 3.0).abs() < 1e-3);
+    // And saves as version 2 with the same voxels.
+    let again = dir.path().join("v2.pnvm");
+    map.save(&again).unwrap();
+    assert!(std::fs::read(&again).unwrap().starts_with(b"plantnav voxel map 2\n"));
+    assert_eq!(sorted(&VoxelMap::load(&again).unwrap()), sorted(&map));
 }
 
 #[test]

@@ -109,6 +109,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         peak as f64 / 1e6,
         peak as f64 / map.len().max(1) as f64
     );
+    println!(
+        "voxel map: {:.0} MB, {:.1} B a voxel including the block index",
+        map.voxel_bytes() as f64 / 1e6,
+        map.voxel_bytes() as f64 / map.len().max(1) as f64
+    );
     if !last_frames.is_empty() {
         let rays: f64 =
             last_frames.iter().map(|f| f.depth.data().iter().filter(|d| d.is_finite()).count() as f64).sum();

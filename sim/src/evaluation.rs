@@ -414,9 +414,9 @@ impl EvalSetConfig {
         let touch_err = |e: &dyn std::fmt::Display| invalid("touch", e.to_string());
         let mut map = fused(&sensed, &k)?;
         let mut noisy = vec![false; (w * h) as usize];
-        for (f, (depth, pose)) in sensed.iter().enumerate() {
+        for (depth, pose) in &sensed {
             let key = HandKeypoint { u: hu + kp.sample(rng), v: hv + kp.sample(rng), confidence: 0.9 };
-            mark_touch(&mut map, &key, depth, &k, pose, &self.touch, f as f64).map_err(|e| touch_err(&e))?;
+            mark_touch(&mut map, &key, depth, &k, pose, &self.touch).map_err(|e| touch_err(&e))?;
             for (n, m) in noisy.iter_mut().zip(interaction_mask(&map, depth, &k, pose)) {
                 *n |= m;
             }

@@ -184,7 +184,7 @@ impl PlantLayer {
                 for z in kz.0..=kz.1 {
                     let key = VoxelKey::new(x, y, z);
                     let Some(v) = map.get(key) else { continue };
-                    if v.occupancy() <= occupied || v.hits < self.config.min_hits {
+                    if v.occupancy() <= occupied || v.hits() < self.config.min_hits {
                         continue;
                     }
                     let zc = (f64::from(z) + 0.5) * s;
@@ -279,18 +279,18 @@ impl Layer for PlantLayer {
 mod tests {
     use super::*;
     use crate::frame::one_hot;
-    use crate::voxel_map::{Voxel, VoxelMapConfig};
+    use crate::voxel_map::{MapStamp, Voxel, VoxelMapConfig};
 
     /// A map with one artificial-object voxel at 0.5 m over cell (0, 0), hit `hits` times.
     fn map_with_obstacle(hits: u32) -> VoxelMap {
         let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
         let cfg = *map.config();
-        let mut v = Voxel::unobserved(0.0);
+        let mut v = Voxel::unobserved(MapStamp::default());
         for _ in 0..3 {
             v.fuse_occupancy(true, &cfg.sensor);
             v.fuse_class(&one_hot(SemanticClass::ArtificialObject, 0.9), &cfg.sensor);
         }
-        v.hits = hits;
+        v.add_hits(hits, 0, MapStamp::default());
         map.insert(VoxelKey::new(0, 0, 10), v).unwrap();
         map
     }
@@ -315,13 +315,13 @@ mod tests {
             let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
             let cfg = *map.config();
             let voxel = |class| {
-                let mut v = Voxel::unobserved(0.0);
+                let mut v = Voxel::unobserved(MapStamp::default());
                 for _ in 0..3 {
                     v.fuse_occupancy(true, &cfg.sensor);
                     v.fuse_class(&one_hot(class, 0.9), &cfg.sensor);
                     v.fuse_traversability(0.9, &cfg.sensor);
                 }
-                v.hits = 3;
+                v.add_hits(3, 0, MapStamp::default());
                 v
             };
             map.insert(VoxelKey::new(0, 0, 10), voxel(SemanticClass::Plant)).unwrap();

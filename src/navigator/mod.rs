@@ -827,7 +827,7 @@ impl<'s> Navigator<'s> {
         if e.floor_object > 0 {
             return BlockingCause::ObjectAtFloor { voxels: e.floor_object };
         }
-        if e.lethal_keys.iter().any(|k| self.map.get(*k).is_some_and(|v| v.interacted.is_some())) {
+        if e.lethal_keys.iter().any(|k| self.map.get(*k).is_some_and(|v| v.interacted())) {
             return BlockingCause::TouchRefused { voxels: e.lethal_keys.len() };
         }
         match (e.artificial, e.untraversable_plant) {
@@ -896,12 +896,13 @@ impl<'s> Navigator<'s> {
         let occupied = self.map.config().sensor.occupied_threshold;
         let floor = self.config.costmap.plant_layer.ground_clearance;
         let mut keys = reach.voxels(&self.map, refiner.config().touch.radius)?;
+        let held_before = self.map.map_stamp(since);
         keys.retain(|&key| {
             let memory = self.config.costmap.plant_layer.person_memory_s;
             let held = self
                 .map
                 .get(key)
-                .is_some_and(|v| v.created < since && v.occupancy() > occupied && !v.shows_person(memory));
+                .is_some_and(|v| v.created() < held_before && v.occupancy() > occupied && !v.shows_person(memory));
             held && self.map.centre_of(key).z >= floor
         });
         if keys.is_empty() {

@@ -107,12 +107,17 @@ pub(super) fn missed_by_walk(
     missed.extend(candidates.iter().copied().filter(|&k| free.get(k)));
 }
 
+/// A box's 12 edges as pairs of corner indices (bit 0: x, bit 1: y, bit 2: z).
+const BOX_EDGES: [(usize, usize); 12] =
+    [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)];
+
 /// Edge of the tiles over which the deepest ray end is kept, pixels.
 const TILE: i64 = 8;
 
-/// Where a box lands in the image: the pixel rectangle its corners span
-/// (all pixels when it reaches behind the image plane) and its nearest
-/// corner's depth; `None` when no pixel centre sees it.
+/// Where a box lands in the image: the pixel rectangle that the part of
+/// the box in front of the near plane spans (all pixels when the box
+/// reaches the camera itself) and the nearest depth of that part; `None`
+/// when no pixel centre sees it.
 struct Footprint {
     cols: (i64, i64),
     rows: (i64, i64),
@@ -126,47 +131,66 @@ struct Projector<'a> {
     /// Per 8 × 8 tile, the deepest ray end (−∞ for none).
     tile_max: &'a [f32],
     tiles_wide: i64,
+    /// Depth of the near plane the boxes are clipped at, metres.
+    near: f64,
+    /// The farthest from the camera a ray is at depth `near`, metres.
+    reach: f64,
 }
 
 impl Projector<'_> {
     fn footprint(&self, mins: &Point3<f64>, maxs: &Point3<f64>) -> Option<Footprint> {
         let k = self.rays.intrinsics;
         let (w, h) = (k.width as i64, k.height as i64);
-        // The projection of a convex box is the hull of its corners.
+        let corners: [Point3<f64>; 8] = std::array::from_fn(|c| {
+            self.t_camera_map
+                * Point3::new(
+                    if c & 1 == 0 { mins.x } else { maxs.x },
+                    if c & 2 == 0 { mins.y } else { maxs.y },
+                    if c & 4 == 0 { mins.z } else { maxs.z },
+                )
+        });
+        let near = self.near;
+        // The projection of a convex box is the hull of its corners; a box
+        // that reaches behind the near plane is clipped there first (its
+        // corners in front, and where its 12 edges cross the plane). A ray
+        // crosses the part behind the near plane only within 2 · near of
+        // `reach` of the camera: such a box is tested against every pixel.
         let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-        let mut behind = 0;
-        let mut z_min = f64::INFINITY;
-        for c in 0..8 {
-            let corner = Point3::new(
-                if c & 1 == 0 { mins.x } else { maxs.x },
-                if c & 2 == 0 { mins.y } else { maxs.y },
-                if c & 4 == 0 { mins.z } else { maxs.z },
-            );
-            let p = self.t_camera_map * corner;
-            z_min = z_min.min(p.z);
-            if p.z <= 1e-9 {
-                behind += 1;
-                continue;
-            }
+        let mut add = |p: &Point3<f64>| {
             let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
             (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        };
+        let z_min = corners.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+        if z_min < near {
+            let origin = Point3::from(self.rays.t_map_camera.translation.vector);
+            let nearest = Point3::new(
+                origin.x.clamp(mins.x, maxs.x),
+                origin.y.clamp(mins.y, maxs.y),
+                origin.z.clamp(mins.z, maxs.z),
+            );
+            if (nearest - origin).norm() <= self.reach {
+                return Some(Footprint { cols: (0, w - 1), rows: (0, h - 1), z_min });
+            }
+            for (a, b) in BOX_EDGES {
+                let (p, q) = (corners[a], corners[b]);
+                if (p.z - near) * (q.z - near) < 0.0 {
+                    add(&(p + (q - p) * ((near - p.z) / (q.z - p.z))));
+                }
+            }
         }
-        if behind == 8 {
+        corners.iter().filter(|p| p.z >= near).for_each(&mut add);
+        if u0 > u1 {
             return None;
         }
-        let (c0, r0, c1, r1) = if behind > 0 {
-            // The box reaches behind the image plane, right at the camera: try every pixel.
-            (0, 0, w - 1, h - 1)
-        } else {
-            // Pixel centres at col + ½ inside [u0, u1].
-            (
-                (u0 - 0.5).ceil().max(0.0) as i64,
-                (v0 - 0.5).ceil().max(0.0) as i64,
-                ((u1 - 0.5).floor() as i64).min(w - 1),
-                ((v1 - 0.5).floor() as i64).min(h - 1),
-            )
-        };
-        (c0 <= c1 && r0 <= r1).then_some(Footprint { cols: (c0, c1), rows: (r0, r1), z_min })
+        // Pixel centres at col + ½ inside [u0, u1].
+        let (c0, r0, c1, r1) = (
+            (u0 - 0.5).ceil().max(0.0) as i64,
+            (v0 - 0.5).ceil().max(0.0) as i64,
+            ((u1 - 0.5).floor().min(w as f64)) as i64,
+            ((v1 - 0.5).floor().min(h as f64)) as i64,
+        );
+        let (c1, r1) = (c1.min(w - 1), r1.min(h - 1));
+        (c0 <= c1 && r0 <= r1).then_some(Footprint { cols: (c0, c1), rows: (r0, r1), z_min: z_min.max(near) })
     }
 
     /// Whether every ray in the footprint ends before the box begins: a
@@ -205,7 +229,13 @@ pub(super) fn missed_by_projection(
             *tile = tile.max(t);
         }
     }
-    let view = Projector { rays, t_camera_map: rays.t_map_camera.inverse(), tile_max, tiles_wide: tw };
+    let near = rays.voxel_size;
+    // A ray's length over its depth is largest through an image corner.
+    let slope = |a: f64, c: f64, f: f64| ((0.0 - c) / f).abs().max((a - c) / f);
+    let corner_ray =
+        (1.0 + slope(f64::from(k.width), k.cx, k.fx).powi(2) + slope(f64::from(k.height), k.cy, k.fy).powi(2)).sqrt();
+    let reach = near * corner_ray * (1.0 + 1e-9);
+    let view = Projector { rays, t_camera_map: rays.t_map_camera.inverse(), tile_max, tiles_wide: tw, near, reach };
     let r = rays.t_map_camera.rotation.to_rotation_matrix().into_inner();
     let o = Point3::from(rays.t_map_camera.translation.vector);
     // Each pixel's ray direction (map frame) inverted once per frame: a

@@ -6,13 +6,11 @@
 //! pixels of one image are not independent evidence. Which voxels a frame
 //! clears is decided in [`super::clearing`].
 
-use std::collections::hash_map::Entry;
-
 use nalgebra::Point3;
 use rustc_hash::FxHashMap;
 
 use super::clearing::{ClearingMethod, FrameRays, missed_by_projection, missed_by_walk};
-use super::voxel::Voxel;
+use super::voxel::{MapStamp, Voxel};
 use super::{VoxelKey, VoxelMap, VoxelMapError};
 use crate::frame::{Frame, NUM_CLASSES};
 
@@ -159,20 +157,21 @@ fn find_missed(
 impl VoxelMap {
     /// Drops the voxels only a person ever returned from whose person was
     /// last seen more than [`PERSON_DECAY_S`] before `now`; returns how many.
-    fn forget_people(&mut self, now: f64) -> usize {
-        let (voxels, blocks, dirty) = (&mut self.voxels, &mut self.blocks, &mut self.dirty_columns);
+    fn forget_people(&mut self, now: MapStamp) -> usize {
+        let (voxels, dirty) = (&mut self.voxels, &mut self.dirty_columns);
         let before = voxels.len();
-        self.person_only.retain(|packed| {
-            let Some(v) = voxels.get(packed) else { return false };
-            if v.hits > v.person_hits {
+        let decay_ms = PERSON_DECAY_S * 1000.0;
+        self.person_only.retain(|&packed| {
+            let key = VoxelKey::unpack(packed);
+            let Some(v) = voxels.get(key) else { return false };
+            if !v.only_person() {
                 return false;
             }
-            if v.person_seen.is_some_and(|t| now - t <= PERSON_DECAY_S) {
+            if v.person_seen().is_some_and(|t| f64::from(now.0) - f64::from(t.0) <= decay_ms) {
                 return true;
             }
-            voxels.remove(packed);
-            blocks.remove(VoxelKey::unpack(*packed));
-            dirty.insert(VoxelKey::unpack(*packed).column());
+            voxels.remove(key);
+            dirty.insert(key.column());
             false
         });
         before - voxels.len()
@@ -189,6 +188,7 @@ impl VoxelMap {
     /// logit(prob_miss)`, and are dropped below `free_threshold`.
     pub fn integrate(&mut self, frame: &Frame) -> Result<IntegrationStats, VoxelMapError> {
         let stride = frame.validate()?;
+        let stamp = self.observation_stamp(frame.stamp)?;
         let cfg = self.config;
         let s = cfg.voxel_size;
         let t = frame.t_map_camera;
@@ -292,7 +292,7 @@ impl VoxelMap {
         // only the blocks of the rays' box are visited, whatever the map holds.
         scratch.candidates.clear();
         let (hits, candidates) = (&scratch.hits, &mut scratch.candidates);
-        self.blocks.for_each_in_box(lo, hi, |k| {
+        self.voxels.for_each_in_box(lo, hi, |k| {
             if !hits.contains_key(&k.pack()) {
                 candidates.push(k);
             }
@@ -334,46 +334,35 @@ impl VoxelMap {
 
         let free_l = super::logit(cfg.sensor.free_threshold) as f32;
         for &key in &scratch.missed {
-            let packed = key.pack();
-            let v = self.voxels.get_mut(&packed).expect("candidates come from the map");
+            let v = self.voxels.get_mut(key).expect("candidates come from the map");
             v.fuse_occupancy(false, &cfg.sensor);
-            v.last_update = frame.stamp;
+            v.set_last_update(stamp);
             stats.voxels_missed += 1;
             if v.occupancy_log_odds() < free_l {
-                self.voxels.remove(&packed);
-                self.blocks.remove(key);
+                self.voxels.remove(key);
                 stats.voxels_removed += 1;
             }
             self.dirty_columns.insert(key.column());
         }
 
         for (&packed, h) in &scratch.hits {
-            let v = match self.voxels.entry(packed) {
-                Entry::Occupied(e) => e.into_mut(),
-                Entry::Vacant(e) => {
-                    self.blocks.insert(VoxelKey::unpack(packed));
-                    e.insert(Voxel::unobserved(frame.stamp))
-                }
-            };
+            let key = VoxelKey::unpack(packed);
+            let (v, _) = self.voxels.get_or_insert_with(key, || Voxel::unobserved(stamp));
             v.fuse_occupancy(true, &cfg.sensor);
             if h.count > 0 {
                 let n = h.count as f32;
                 v.fuse_class(&h.probs.map(|p| p / n), &cfg.sensor);
                 v.fuse_traversability(f64::from(h.traversability / n), &cfg.sensor);
             }
-            if h.people > 0 {
-                v.person_seen = Some(frame.stamp);
-                v.person_hits = v.person_hits.saturating_add(h.people);
-            }
-            v.hits = v.hits.saturating_add(h.count + h.people);
-            if v.hits <= v.person_hits {
+            v.add_hits(h.count, h.people, stamp);
+            if v.only_person() {
                 self.person_only.insert(packed);
             }
-            v.last_update = frame.stamp;
-            self.dirty_columns.insert(VoxelKey::unpack(packed).column());
+            v.set_last_update(stamp);
+            self.dirty_columns.insert(key.column());
         }
         stats.voxels_hit = scratch.hits.len();
-        stats.voxels_removed += self.forget_people(frame.stamp);
+        stats.voxels_removed += self.forget_people(stamp);
         self.scratch = scratch;
         Ok(stats)
     }

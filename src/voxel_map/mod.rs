@@ -23,11 +23,11 @@ pub use key::{KEY_LIMIT, VoxelKey};
 pub use parry3d_f64::bounding_volume::Aabb;
 pub use persist::{MAX_SAVED_VOXELS, MapFileError};
 pub use raycast::{SegmentWalk, for_each_voxel_on_segment, for_each_voxel_on_segment_in_blocks};
-pub use voxel::{SensorModel, Voxel, logit, sigmoid};
+pub use voxel::{LOG_LIMIT, MapStamp, SensorModel, Voxel, logit, sigmoid};
 
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::query::PointQuery;
-use rustc_hash::{FxHashMap, FxHashSet};
+use rustc_hash::FxHashSet;
 use serde::{Deserialize, Serialize};
 
 use crate::frame::FrameError;
@@ -87,6 +87,9 @@ pub enum VoxelMapError {
     /// A query radius or box is negative or not finite.
     #[error("invalid query: {0}")]
     BadQuery(String),
+    /// A frame's stamp is not finite.
+    #[error("stamp {0} s is not finite")]
+    BadStamp(f64),
 }
 
 /// Voxel map settings.
@@ -180,9 +183,9 @@ impl VoxelMapConfig {
 #[derive(Debug, Clone)]
 pub struct VoxelMap {
     config: VoxelMapConfig,
-    voxels: FxHashMap<u64, Voxel>,
-    /// The same voxels by block, for queries near a place.
-    blocks: blocks::BlockIndex,
+    voxels: blocks::VoxelStore,
+    /// Seconds at [`MapStamp`] 0; set by the first stamp the map is given.
+    epoch: Option<f64>,
     dirty_columns: FxHashSet<(i32, i32)>,
     scratch: integrate::Scratch,
     /// Voxels only a detected person ever returned from.
@@ -195,8 +198,8 @@ impl VoxelMap {
         config.validate()?;
         Ok(Self {
             config,
-            voxels: FxHashMap::default(),
-            blocks: blocks::BlockIndex::default(),
+            voxels: blocks::VoxelStore::default(),
+            epoch: None,
             dirty_columns: FxHashSet::default(),
             scratch: integrate::Scratch::default(),
             person_only: FxHashSet::default(),
@@ -220,12 +223,48 @@ impl VoxelMap {
 
     /// Number of blocks (8³ voxels each) that hold a voxel.
     pub fn block_count(&self) -> usize {
-        self.blocks.len()
+        self.voxels.block_count()
+    }
+
+    /// Bytes the voxels and their index hold on the heap (the voxels'
+    /// 24 bytes each, their blocks and the block table).
+    pub fn voxel_bytes(&self) -> usize {
+        self.voxels.heap_bytes()
+    }
+
+    /// `stamp` (seconds) as a stamp of this map, for comparing with the
+    /// voxels' stamps: milliseconds since the map's epoch, saturating.
+    pub fn map_stamp(&self, stamp: f64) -> MapStamp {
+        let ms = ((stamp - self.epoch.unwrap_or(0.0)) * 1000.0).floor();
+        MapStamp(ms.clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32)
+    }
+
+    /// A voxel's stamp in seconds.
+    pub fn seconds(&self, stamp: MapStamp) -> f64 {
+        self.epoch.unwrap_or(0.0) + f64::from(stamp.0) / 1000.0
+    }
+
+    /// `stamp` as a stamp of this map for a new observation: the first
+    /// sets the epoch, and one more than 12 days from it moves the epoch
+    /// there (older stamps saturate, which only ever compare as "long ago").
+    fn observation_stamp(&mut self, stamp: f64) -> Result<MapStamp, VoxelMapError> {
+        if !stamp.is_finite() {
+            return Err(VoxelMapError::BadStamp(stamp));
+        }
+        const MOVE_AFTER_MS: f64 = (1u32 << 30) as f64;
+        let epoch = *self.epoch.get_or_insert(stamp.floor());
+        let ms = (stamp - epoch) * 1000.0;
+        if ms.abs() > MOVE_AFTER_MS {
+            let by = ((stamp.floor() - epoch) * 1000.0).round() as i64;
+            self.voxels.iter_mut().for_each(|v| v.shift_stamps(by));
+            self.epoch = Some(stamp.floor());
+        }
+        Ok(self.map_stamp(stamp))
     }
 
     /// Whether the map holds no voxel.
     pub fn is_empty(&self) -> bool {
-        self.voxels.is_empty()
+        self.voxels.len() == 0
     }
 
     /// Key of the voxel containing `p` (map frame, metres).
@@ -255,7 +294,7 @@ impl VoxelMap {
 
     /// The voxel with this key, if observed.
     pub fn get(&self, key: VoxelKey) -> Option<&Voxel> {
-        key.in_range().then(|| self.voxels.get(&key.pack())).flatten()
+        key.in_range().then(|| self.voxels.get(key)).flatten()
     }
 
     /// Mutable access to a voxel; its column is marked changed.
@@ -263,7 +302,7 @@ impl VoxelMap {
         if !key.in_range() {
             return None;
         }
-        let v = self.voxels.get_mut(&key.pack());
+        let v = self.voxels.get_mut(key);
         if v.is_some() {
             self.dirty_columns.insert(key.column());
         }
@@ -277,7 +316,7 @@ impl VoxelMap {
 
     /// Every voxel, in no particular order.
     pub fn iter(&self) -> impl Iterator<Item = (VoxelKey, &Voxel)> {
-        self.voxels.iter().map(|(&k, v)| (VoxelKey::unpack(k), v))
+        self.voxels.iter()
     }
 
     /// Keys of the observed voxels whose box intersects the ball
@@ -315,7 +354,7 @@ impl VoxelMap {
         let lo = self.key_of(&aabb.mins)?;
         let hi = self.key_of(&aabb.maxs)?;
         let mut keys = Vec::new();
-        self.blocks.for_each_in_box(lo, hi, |k| keys.push(k));
+        self.voxels.for_each_in_box(lo, hi, |k| keys.push(k));
         keys.sort_unstable();
         Ok(keys)
     }
@@ -326,17 +365,12 @@ impl VoxelMap {
     }
 
     /// Marks every observed voxel within `radius` of `centre` as interacted
-    /// at `stamp` (the touch step). Returns the keys marked.
-    pub fn mark_interacted(
-        &mut self,
-        centre: &Point3<f64>,
-        radius: f64,
-        stamp: f64,
-    ) -> Result<Vec<VoxelKey>, VoxelMapError> {
+    /// (the touch step). Returns the keys marked.
+    pub fn mark_interacted(&mut self, centre: &Point3<f64>, radius: f64) -> Result<Vec<VoxelKey>, VoxelMapError> {
         let keys = self.keys_in_sphere(centre, radius)?;
         for &k in &keys {
             if let Some(v) = self.get_mut(k) {
-                v.interacted = Some(stamp);
+                v.mark_interacted();
             }
         }
         Ok(keys)
@@ -353,20 +387,22 @@ impl VoxelMap {
     /// Marks every column that holds a voxel as changed (e.g. after the
     /// costmap was rebuilt from scratch).
     pub fn mark_all_dirty(&mut self) {
-        let cols: Vec<_> = self.voxels.keys().map(|&p| VoxelKey::unpack(p).column()).collect();
+        let cols: Vec<_> = self.voxels.iter().map(|(k, _)| k.column()).collect();
         self.dirty_columns.extend(cols);
     }
 
-    /// Inserts or replaces a voxel directly (tests, loading a saved map).
+    /// Inserts or replaces a voxel directly (tests, loading a saved map);
+    /// its stamps are this map's.
     pub fn insert(&mut self, key: VoxelKey, voxel: Voxel) -> Result<(), VoxelMapError> {
         if !key.in_range() {
             let s = self.config.voxel_size;
             let c = self.centre_of(key);
             return Err(VoxelMapError::OutOfKeyRange { x: c.x, y: c.y, z: c.z, limit: f64::from(KEY_LIMIT) * s });
         }
-        if self.voxels.insert(key.pack(), voxel).is_none() {
-            self.blocks.insert(key);
+        if voxel.only_person() {
+            self.person_only.insert(key.pack());
         }
+        self.voxels.insert(key, voxel);
         self.dirty_columns.insert(key.column());
         Ok(())
     }

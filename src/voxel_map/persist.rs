@@ -2,10 +2,12 @@
 //! (atomic, versioned, bounded reads), and its occupancy exported as an
 //! OctoMap binary tree (`.bt`) that OctoMap's own tools read.
 //!
-//! The saved file is a header line (`plantnav voxel map 1`), the map's
-//! configuration as one line of JSON, the voxel count, and then one
-//! little-endian record a voxel: its key (3 × i32) and its fused state
-//! (`Voxel::to_record`). Stamps without a value are NaN.
+//! The saved file is a header line (`plantnav voxel map 2`), the map's
+//! configuration as one line of JSON, the map's epoch (seconds, the stamps'
+//! zero), the voxel count, and then one little-endian record a voxel: its
+//! key (3 × i32) and its fused state as it lives in memory
+//! (`Voxel::to_record`, 24 bytes). Version 1 files (full-precision floats,
+//! 60 bytes a voxel) are still read.
 
 use std::io::Read;
 use std::path::Path;
@@ -15,10 +17,16 @@ use super::{VoxelKey, VoxelMap, VoxelMapConfig};
 use crate::atomic_file::write_atomically;
 
 /// First line of a saved map, with its format version.
-const MAGIC: &str = "plantnav voxel map 1";
+const MAGIC: &str = "plantnav voxel map 2";
+
+/// First line of a version 1 map.
+const MAGIC_V1: &str = "plantnav voxel map 1";
 
 /// Bytes of one voxel in a saved map, key included.
 const ENTRY_BYTES: usize = 12 + RECORD_BYTES;
+
+/// Bytes of one voxel in a version 1 map, key included.
+const ENTRY_BYTES_V1: usize = 12 + 60;
 
 /// The most voxels a saved map may hold (a 100 m × 40 m greenhouse holds a
 /// few million); keeps a corrupt count from asking for unbounded memory.
@@ -64,17 +72,17 @@ impl VoxelMap {
     /// through a temporary file, so a crash never leaves a broken map.
     pub fn save(&self, path: &Path) -> Result<(), MapFileError> {
         let config = serde_json::to_string(&self.config).expect("a config serialises");
-        let mut bytes = format!("{MAGIC}\n{config}\n{}\n", self.voxels.len()).into_bytes();
+        let epoch = self.epoch.unwrap_or(0.0);
+        let mut bytes = format!("{MAGIC}\n{config}\n{epoch:?}\n{}\n", self.voxels.len()).into_bytes();
         bytes.reserve(self.voxels.len() * ENTRY_BYTES);
         // Sorted, so that the same map always gives the same file.
-        let mut keys: Vec<u64> = self.voxels.keys().copied().collect();
-        keys.sort_unstable();
-        for packed in keys {
-            let k = VoxelKey::unpack(packed);
-            for v in [k.x, k.y, k.z] {
-                bytes.extend_from_slice(&v.to_le_bytes());
+        let mut voxels: Vec<(VoxelKey, &Voxel)> = self.voxels.iter().collect();
+        voxels.sort_unstable_by_key(|(k, _)| k.pack());
+        for (k, v) in voxels {
+            for c in [k.x, k.y, k.z] {
+                bytes.extend_from_slice(&c.to_le_bytes());
             }
-            bytes.extend_from_slice(&self.voxels[&packed].to_record());
+            bytes.extend_from_slice(&v.to_record());
         }
         write_atomically(path, &bytes).map_err(io(path))
     }
@@ -86,7 +94,7 @@ impl VoxelMap {
     /// and where, never a wrong map.
     pub fn load(path: &Path) -> Result<Self, MapFileError> {
         let meta = crate::input_file::check_regular(path).map_err(io(path))?;
-        let limit = MAX_SAVED_VOXELS * ENTRY_BYTES as u64 + MAX_CONFIG_BYTES as u64 + 64;
+        let limit = MAX_SAVED_VOXELS * ENTRY_BYTES_V1 as u64 + MAX_CONFIG_BYTES as u64 + 128;
         if meta.len() > limit {
             return Err(format_error(
                 path,
@@ -105,7 +113,7 @@ impl VoxelMap {
             Ok(text.to_string())
         };
         let magic = line("header")?;
-        if magic != MAGIC {
+        if magic != MAGIC && magic != MAGIC_V1 {
             let shown: String = magic.chars().take(40).collect();
             return Err(format_error(
                 path,
@@ -115,21 +123,30 @@ impl VoxelMap {
         let config: VoxelMapConfig = serde_json::from_str(&line("configuration")?)
             .map_err(|e| format_error(path, format!("configuration: {e}")))?;
         let mut map = VoxelMap::new(config).map_err(|e| format_error(path, format!("configuration: {e}")))?;
+        let v1 = magic == MAGIC_V1;
+        if !v1 {
+            let epoch: f64 = line("epoch")?.trim().parse().map_err(|e| format_error(path, format!("epoch: {e}")))?;
+            if !epoch.is_finite() {
+                return Err(format_error(path, format!("epoch {epoch} is not finite")));
+            }
+            map.epoch = Some(epoch);
+        }
+        let entry_bytes = if v1 { ENTRY_BYTES_V1 } else { ENTRY_BYTES };
         let count: u64 = line("count")?.trim().parse().map_err(|e| format_error(path, format!("voxel count: {e}")))?;
         if count > MAX_SAVED_VOXELS {
             return Err(format_error(path, format!("voxel count {count} exceeds {MAX_SAVED_VOXELS}")));
         }
-        if rest.len() as u64 != count * ENTRY_BYTES as u64 {
+        if rest.len() as u64 != count * entry_bytes as u64 {
             return Err(format_error(
                 path,
                 format!(
                     "{count} voxels need {} bytes of records, the file has {}",
-                    count * ENTRY_BYTES as u64,
+                    count * entry_bytes as u64,
                     rest.len()
                 ),
             ));
         }
-        for (i, entry) in rest.chunks_exact(ENTRY_BYTES).enumerate() {
+        for (i, entry) in rest.chunks_exact(entry_bytes).enumerate() {
             let int = |at: usize| i32::from_le_bytes(entry[at..at + 4].try_into().expect("4 bytes"));
             let key = VoxelKey::new(int(0), int(4), int(8));
             let bad = |reason: String| {
@@ -138,13 +155,13 @@ impl VoxelMap {
             if !key.in_range() {
                 return Err(bad("key out of range".into()));
             }
-            let voxel =
-                Voxel::from_record(entry[12..].try_into().expect("record size"), &map.config.sensor).map_err(bad)?;
-            if map.voxels.contains_key(&key.pack()) {
+            let voxel = if v1 {
+                voxel_from_v1(&mut map, &entry[12..]).map_err(bad)?
+            } else {
+                Voxel::from_record(entry[12..].try_into().expect("record size"), &map.config.sensor).map_err(bad)?
+            };
+            if map.voxels.contains(key) {
                 return Err(bad("appears twice".into()));
-            }
-            if voxel.hits <= voxel.person_hits {
-                map.person_only.insert(key.pack());
             }
             map.insert(key, voxel).map_err(|e| bad(e.to_string()))?;
         }
@@ -161,8 +178,7 @@ impl VoxelMap {
         const HALF: i32 = 1 << 15;
         let occupied = super::logit(self.config.sensor.occupied_threshold) as f32;
         let mut leaves = Vec::with_capacity(self.voxels.len());
-        for (&packed, v) in &self.voxels {
-            let k = VoxelKey::unpack(packed);
+        for (k, v) in self.voxels.iter() {
             let o = [k.x, k.y, k.z].map(|c| c + HALF);
             if o.iter().any(|c| !(0..2 * HALF).contains(c)) {
                 return Err(MapFileError::Unsupported(format!(
@@ -187,6 +203,37 @@ impl VoxelMap {
         bytes.extend_from_slice(&data);
         write_atomically(path, &bytes).map_err(io(path))
     }
+}
+
+/// A version 1 record (class log-probabilities, traversability and
+/// occupancy as f32, hits and person hits as u32, then four f64 stamps:
+/// last update, created, interacted, person seen, NaN for none) fused
+/// into a voxel by replaying its state: values are checked as fusion under
+/// the map's sensor model would produce them. The first record's creation
+/// sets the map's epoch.
+fn voxel_from_v1(map: &mut VoxelMap, b: &[u8]) -> Result<Voxel, String> {
+    let f32_at = |i: usize| f32::from_le_bytes(b[i..i + 4].try_into().expect("4 bytes"));
+    let u32_at = |i: usize| u32::from_le_bytes(b[i..i + 4].try_into().expect("4 bytes"));
+    let f64_at = |i: usize| f64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
+    let [last_update, created, interacted, person_seen] = [28, 36, 44, 52].map(f64_at);
+    if !(last_update.is_finite() && created.is_finite()) {
+        return Err(format!("stamps {last_update}, {created} must be finite"));
+    }
+    if [interacted, person_seen].iter().any(|t| t.is_infinite()) {
+        return Err("an optional stamp is infinite".into());
+    }
+    let created = map.observation_stamp(created).map_err(|e| e.to_string())?;
+    let mut v = Voxel::unobserved(created);
+    v.set_state([f32_at(0), f32_at(4), f32_at(8)], f32_at(12), f32_at(16))?;
+    let (hits, person_hits) = (u32_at(20), u32_at(24));
+    let seen = if person_seen.is_nan() { created } else { map.map_stamp(person_seen) };
+    v.add_hits(hits.saturating_sub(person_hits), person_hits, seen);
+    if !interacted.is_nan() {
+        v.mark_interacted();
+    }
+    v.set_last_update(map.map_stamp(last_update));
+    v.check(&map.config.sensor)?;
+    Ok(v)
 }
 
 /// Interleaves the key's bits, x lowest, from the top level down: the

@@ -40,7 +40,7 @@ impl VoxelMap {
                     let p = frame.t_map_camera * p_c;
                     let key =
                         VoxelKey::new((p.x / s).floor() as i32, (p.y / s).floor() as i32, (p.z / s).floor() as i32);
-                    if !self.voxels.contains_key(&key.pack()) {
+                    if !self.voxels.contains(key) {
                         continue;
                     }
                     let e = hits.entry(key.pack()).or_default();
@@ -56,14 +56,15 @@ impl VoxelMap {
         let mut reset = rustc_hash::FxHashSet::default();
         for hits in &per_frame {
             for (packed, h) in hits {
-                let v = self.voxels.get_mut(packed).expect("only existing voxels are collected");
+                let key = VoxelKey::unpack(*packed);
+                let v = self.voxels.get_mut(key).expect("only existing voxels are collected");
                 if reset.insert(*packed) {
                     v.reset_semantics();
                 }
                 let n = h.count as f32;
                 v.fuse_class(&h.probs.map(|p| p / n), &cfg.sensor);
                 v.fuse_traversability(f64::from(h.traversability / n), &cfg.sensor);
-                self.dirty_columns.insert(VoxelKey::unpack(*packed).column());
+                self.dirty_columns.insert(key.column());
             }
         }
         let rebuilt = reset.len();
