@@ -288,3 +288,25 @@ fn where_only_a_person_was_seen_is_lethal_and_a_bad_people_mask_is_an_error() {
     map.integrate(&blind).unwrap();
     assert!(map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "forgotten 3.5 s after");
 }
+
+#[test]
+fn stamps_keep_their_order_when_a_long_lived_map_moves_its_epoch() {
+    // ROS stamps (seconds since 1970) a month apart: the map's 32-bit
+    // millisecond stamps move their epoch, and what was old stays older.
+    let scene = SyntheticScene::ground_only().with_box(block(SemanticClass::ArtificialObject, 0.0));
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    let t0 = 1.765e9;
+    map.integrate(&frame(&scene, t0)).unwrap();
+    map.integrate(&frame(&scene, t0 + 0.25)).unwrap();
+    let (k, v) = map.iter().next().unwrap();
+    assert_eq!(map.map_stamp(t0 + 0.25), v.last_update());
+    assert!((map.seconds(v.created()) - t0).abs() < 1e-3);
+    let month = 30.0 * 86_400.0;
+    map.integrate(&frame(&scene, t0 + month)).unwrap();
+    let v = map.get(k).unwrap();
+    assert!((map.seconds(v.last_update()) - t0 - month).abs() < 1e-3);
+    assert!(v.created() < map.map_stamp(t0 + month - 3600.0), "created long before");
+    assert!(!v.shows_person(3.0));
+    let e = map.integrate(&frame(&scene, f64::NAN)).unwrap_err();
+    assert!(e.to_string().contains("not finite"), "{e}");
+}
