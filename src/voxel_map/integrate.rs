@@ -40,6 +40,17 @@ pub(super) struct HitSum {
     pub(super) people: u32,
 }
 
+impl HitSum {
+    fn add(&mut self, other: &HitSum) {
+        for (a, b) in self.probs.iter_mut().zip(other.probs) {
+            *a += b;
+        }
+        self.traversability += other.traversability;
+        self.count += other.count;
+        self.people += other.people;
+    }
+}
+
 /// Buffers reused from frame to frame so integration does not allocate.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Scratch {
@@ -204,7 +215,14 @@ impl VoxelMap {
         scratch.ends.clear();
         scratch.t_end.clear();
         let mut stats = IntegrationStats::default();
-        let key_of = |p: [f64; 3]| VoxelKey::new(p[0].floor() as i32, p[1].floor() as i32, p[2].floor() as i32);
+        // `floor` is a library call on baseline x86-64; the reach check
+        // above keeps every value here well inside i32.
+        let floor = |v: f64| {
+            let i = v as i32;
+            i - i32::from(f64::from(i) > v)
+        };
+        let key_of = |p: [f64; 3]| VoxelKey::new(floor(p[0]), floor(p[1]), floor(p[2]));
+        let mut pending: Option<(u64, HitSum)> = None;
         let o = [origin.x / s, origin.y / s, origin.z / s];
         let (mut lo, mut hi) = (key_of(o), key_of(o));
 
@@ -252,13 +270,18 @@ impl VoxelMap {
                 let p_m = t * p_c;
                 let hit = range <= cfg.max_range;
                 if hit {
-                    let key = key_of([p_m.x / s, p_m.y / s, p_m.z / s]);
-                    let e = scratch.hits.entry(key.pack()).or_insert(HitSum {
-                        probs: [0.0; NUM_CLASSES],
-                        traversability: 0.0,
-                        count: 0,
-                        people: 0,
-                    });
+                    let packed = key_of([p_m.x / s, p_m.y / s, p_m.z / s]).pack();
+                    // Neighbouring pixels mostly land in the same voxel: sum
+                    // them apart and hash once a run.
+                    let e = match &mut pending {
+                        Some((k, e)) if *k == packed => e,
+                        _ => {
+                            if let Some((k, e)) = pending.take() {
+                                scratch.hits.entry(k).or_default().add(&e);
+                            }
+                            &mut pending.insert((packed, HitSum::default())).1
+                        }
+                    };
                     if frame.is_person((row * k.width + col) as usize) {
                         e.people += 1;
                     } else {
@@ -285,6 +308,9 @@ impl VoxelMap {
                 *scratch.t_end.last_mut().expect("pushed above") = t_end as f32;
                 scratch.ends.push((e, include_end));
             }
+        }
+        if let Some((k, e)) = pending.take() {
+            scratch.hits.entry(k).or_default().add(&e);
         }
         stats.rays_cast = scratch.ends.len();
 

@@ -190,9 +190,9 @@ impl Voxel {
         }
     }
 
-    /// Whether only a detected person ever returned from here.
+    /// Whether a detected person, and nothing else, ever returned from here.
     pub fn only_person(&self) -> bool {
-        self.object_hits == 0
+        self.object_hits == 0 && self.person_hits > 0
     }
 
     /// When the last frame hit or cleared this voxel.
