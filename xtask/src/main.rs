@@ -5,7 +5,10 @@
 //!   download cannot work here) and unpacks its shared libraries into
 //!   `target/onnxruntime/`. Skipped when they are there or when
 //!   `ORT_DYLIB_PATH` names an existing file.
-//!   It also makes `target/python`, a virtual environment with
+//!   `setup --gpu` fetches the GPU build (`onnxruntime-gpu`, same version,
+//!   with the CUDA and TensorRT providers) into `target/onnxruntime-gpu/`
+//!   instead, for `scripts/gpu_check.sh`; nothing else uses it.
+//!   Plain `setup` also makes `target/python`, a virtual environment with
 //!   `training/requirements.txt` (JAX, ONNX, matplotlib) for the evaluation
 //!   test's MD baseline and plot; skipped when it imports them already.
 //! - `demo [ARGS]` runs setup, then the greenhouse demo (release build);
@@ -46,24 +49,30 @@ fn setup() -> Result<(), String> {
             Err(format!("ORT_DYLIB_PATH={} is not a file", Path::new(&p).display()))
         };
     }
-    let dir = workspace().join("target/onnxruntime");
+    fetch_onnxruntime("onnxruntime", &workspace().join("target/onnxruntime"))
+}
+
+/// Fetches the wheel of `package` (`onnxruntime`, or `onnxruntime-gpu`
+/// with the CUDA and TensorRT providers) at [`ORT_VERSION`] from PyPI and
+/// unpacks its shared libraries into `dir`; skipped when they are there.
+fn fetch_onnxruntime(package: &str, dir: &Path) -> Result<(), String> {
     if dir.join(ORT_LIBRARY).is_file() {
         return Ok(());
     }
-    eprintln!("setup: fetching ONNX Runtime {ORT_VERSION} from PyPI into {}", dir.display());
+    eprintln!("setup: fetching {package} {ORT_VERSION} from PyPI into {}", dir.display());
     let wheels = dir.join("wheel");
     std::fs::create_dir_all(&wheels).map_err(|e| format!("{}: {e}", wheels.display()))?;
     run(Command::new("python3")
         .args(["-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:"])
-        .args([&format!("onnxruntime=={ORT_VERSION}"), "--dest", &wheels.display().to_string()]))?;
+        .args([&format!("{package}=={ORT_VERSION}"), "--dest", &wheels.display().to_string()]))?;
     // Unpack only the shared libraries; temp names, then renames, so an
     // interrupted setup never leaves a truncated library behind.
     let unpack = r#"
 import pathlib, sys, zipfile
 wheels, out = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
-found = sorted(wheels.glob("onnxruntime-" + sys.argv[3] + "-*.whl"))
+found = sorted(wheels.glob(sys.argv[4].replace("-", "_") + "-" + sys.argv[3] + "-*.whl"))
 if not found:
-    sys.exit("no onnxruntime wheel in " + str(wheels))
+    sys.exit("no " + sys.argv[4] + " wheel in " + str(wheels))
 with zipfile.ZipFile(found[-1]) as z:
     for name in z.namelist():
         base = name.rsplit("/", 1)[-1]
@@ -73,7 +82,7 @@ with zipfile.ZipFile(found[-1]) as z:
             tmp.write_bytes(z.read(name))
             tmp.replace(dest)
 "#;
-    run(Command::new("python3").args(["-c", unpack]).arg(&wheels).arg(&dir).arg(ORT_VERSION))?;
+    run(Command::new("python3").args(["-c", unpack]).arg(&wheels).arg(dir).arg(ORT_VERSION).arg(package))?;
     if dir.join(ORT_LIBRARY).is_file() {
         eprintln!("setup: {} ready", dir.join(ORT_LIBRARY).display());
         Ok(())
@@ -108,6 +117,9 @@ fn cargo() -> Command {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
+        Some("setup") if args.get(1).is_some_and(|a| a == "--gpu") => {
+            fetch_onnxruntime("onnxruntime-gpu", &workspace().join("target/onnxruntime-gpu"))
+        }
         Some("setup") => setup().and_then(|_| python_env().map(|_| ())),
         Some("demo") => setup().and_then(|_| {
             let rest = &args[1..];
@@ -146,7 +158,7 @@ fn main() -> ExitCode {
                 .args(&args[1..]))
         }),
         _ => Err(
-            "usage: cargo xtask setup | demo [ARGS] | test [ARGS] | fuzz [SECONDS] [--target NAME] | soak [MINUTES] \
+            "usage: cargo xtask setup [--gpu] | demo [ARGS] | test [ARGS] | fuzz [SECONDS] [--target NAME] | soak [MINUTES] \
              | campaign --count N --seed S [--jobs J]"
                 .into(),
         ),

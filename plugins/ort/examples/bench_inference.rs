@@ -8,17 +8,13 @@
 use plantnav::stats::median;
 use std::time::Instant;
 
-use plantnav::camera::PinholeIntrinsics;
-use plantnav::costmap::{CostmapGeometry, InflationLayer, LayeredCostmap, PlantLayer};
-use plantnav::frame::Frame;
 use plantnav::head::CosineHead;
 use plantnav::scene_model::{RgbImage, SceneModel};
-use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
 use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
 use plantnav_sim::dataset::DatasetConfig;
-use plantnav_sim::robot::Robot;
-use plantnav_sim::scenario::Scenario;
-use plantnav_sim::{CameraRig, RenderedFrame, Renderer};
+
+#[path = "shared/whole_frame.rs"]
+mod whole_frame;
 
 /// The repository's shipped model.
 fn shipped() -> ModelFiles {
@@ -47,54 +43,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
 
     // The whole frame at 320x240: a camera driving up the demo's cross aisle.
-    let scenario =
-        Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../../sim_scenarios/row_end_touch.toml").as_ref())?;
-    let world = scenario.world.build()?;
-    let k = PinholeIntrinsics::from_fov(87f64.to_radians(), 320, 240)?;
-    let renderer = Renderer { seed: 3, ..Default::default() };
-    let samples: Vec<(RenderedFrame, CameraRig)> = (0..runs)
-        .map(|i| {
-            let robot = Robot::new(scenario.spec.robot.body, [6.75, -2.4 + 0.05 * i as f64, 90.0]);
-            let rig = CameraRig { intrinsics: k, t_map_camera: robot.t_map_camera() };
-            (renderer.render(&world, &rig, i as u64), rig)
-        })
-        .collect();
     let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx))?;
-    let mut map = VoxelMap::new(VoxelMapConfig { voxel_size: 0.05, ..Default::default() })?;
-    let mut costmap = LayeredCostmap::new(CostmapGeometry::new(-0.9, -3.0, 0.05, 166, 120)?);
-    costmap.add_layer(PlantLayer::new(Default::default())).add_layer(InflationLayer::new(Default::default()));
-    let (mut total, mut stages) = (Vec::new(), [Vec::new(), Vec::new(), Vec::new(), Vec::new()]);
-    for (i, (f, rig)) in samples.iter().enumerate() {
-        let rgb = RgbImage::new(f.width, f.height, f.rgb.clone())?;
-        let t0 = Instant::now();
-        let out = model.infer(&rgb)?;
-        let t1 = Instant::now();
-        let semantics = head.semantic_image(&out)?;
-        let t2 = Instant::now();
-        let frame = Frame {
-            depth: f.depth.clone(),
-            intrinsics: rig.intrinsics,
-            t_map_camera: rig.t_map_camera,
-            semantics,
-            stamp: i as f64,
-            people: None,
-        };
-        map.integrate(&frame)?;
-        let t3 = Instant::now();
-        let changed = map.take_dirty_columns();
-        costmap.update_columns(&map, &changed);
-        let t4 = Instant::now();
-        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
-        for (v, x) in stages.iter_mut().zip([ms(t0, t1), ms(t1, t2), ms(t2, t3), ms(t3, t4)]) {
-            v.push(x);
-        }
-        total.push(ms(t0, t4));
-    }
-    let [a, b, c, d] = stages.map(median);
-    let whole = median(total);
+    let f = whole_frame::whole_frame(&mut model, &head, 320, 240, runs)?;
     println!(
-        "whole frame 320x240, 2 threads: median {whole:.1} ms ({:.0} Hz): inference {a:.1}, head {b:.1}, fusion {c:.1}, costmap {d:.2} ms",
-        1e3 / whole
+        "whole frame 320x240, 2 threads: median {:.1} ms ({:.0} Hz): inference {:.1}, head {:.1}, fusion {:.1}, costmap {:.2} ms",
+        f.total,
+        f.hz(),
+        f.inference,
+        f.head,
+        f.fusion,
+        f.costmap
     );
     Ok(())
 }

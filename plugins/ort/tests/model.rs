@@ -24,10 +24,24 @@ struct Golden {
     traversability: Vec<f32>,
 }
 
+/// The provider the golden test runs on: `PLANTNAV_ORT_PROVIDER` (`cuda`,
+/// `tensor_rt`; `scripts/gpu_check.sh` sets it), the CPU by default, with
+/// the tolerance each is held to.
+fn provider_under_test() -> (ExecutionProvider, f32) {
+    match std::env::var("PLANTNAV_ORT_PROVIDER").as_deref() {
+        Ok("cuda") => (ExecutionProvider::Cuda { device_id: 0 }, 1e-3),
+        Ok("tensor_rt") => (ExecutionProvider::TensorRt { device_id: 0, fp16: false }, 1e-3),
+        Ok("cpu") | Err(_) => (ExecutionProvider::Cpu, 1e-4),
+        Ok(other) => panic!("PLANTNAV_ORT_PROVIDER={other}: cpu, cuda or tensor_rt"),
+    }
+}
+
 #[test]
 fn rust_matches_python_onnxruntime_on_the_golden_input() {
     let golden: Golden = serde_json::from_str(&std::fs::read_to_string(shipped().golden).unwrap()).unwrap();
-    let mut model = OrtSceneModel::load(&OrtConfig::new(shipped().onnx)).unwrap();
+    let (provider, tolerance) = provider_under_test();
+    let mut model = OrtSceneModel::load(&OrtConfig { provider, ..OrtConfig::new(shipped().onnx) }).unwrap();
+    assert_eq!(model.provider(), provider, "no silent fallback");
     let out = model.infer(&RgbImage::from_interleaved(golden.width, golden.height, &golden.rgb).unwrap()).unwrap();
     let [_, d, h, w] = golden.features_shape[..] else { panic!("rank 4") };
     assert_eq!((out.features.dim(), out.features.height() as usize, out.features.width() as usize), (d, h, w));
@@ -39,7 +53,7 @@ fn rust_matches_python_onnxruntime_on_the_golden_input() {
         }
         worst = worst.max((out.traversability[i] - golden.traversability[i]).abs());
     }
-    assert!(worst <= 1e-4, "largest difference from Python's onnxruntime: {worst:e}");
+    assert!(worst <= tolerance, "largest difference from Python's onnxruntime on {provider:?}: {worst:e}");
 }
 
 #[test]
