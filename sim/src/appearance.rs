@@ -115,32 +115,50 @@ impl Appearance {
     }
 }
 
-/// A deterministic hash of an integer lattice point to [0, 1).
-fn lattice(x: i64, y: i64, z: i64) -> f64 {
-    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-        ^ (z as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+/// Per-axis multipliers of the lattice hash.
+const LATTICE_MUL: [u64; 3] = [0x9E37_79B9_7F4A_7C15, 0xC2B2_AE3D_27D4_EB4F, 0x1656_67B1_9E37_79F9];
+
+/// A deterministic hash of an integer lattice point to [0, 1), given its
+/// coordinates already multiplied by [`LATTICE_MUL`].
+#[inline]
+fn lattice(hx: u64, hy: u64, hz: u64) -> f64 {
+    let mut h = hx ^ hy ^ hz;
     h ^= h >> 33;
     h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
     h ^= h >> 33;
-    (h >> 11) as f64 / (1u64 << 53) as f64
+    // Below 2^53 the signed conversion is exact, and much cheaper than the unsigned one.
+    ((h >> 11) as i64) as f64 / (1u64 << 53) as f64
+}
+
+/// `v.floor()` without the library call baseline x86-64 makes of it;
+/// exact below 2^63 (texture coordinates are metres over centimetres).
+#[inline]
+fn floor(v: f64) -> f64 {
+    let t = v as i64 as f64;
+    if t > v { t - 1.0 } else { t }
 }
 
 /// Trilinear value noise in [0, 1) with smoothstep interpolation.
 pub fn value_noise(p: [f64; 3]) -> f64 {
-    let f = p.map(f64::floor);
-    let t = [0, 1, 2].map(|a| {
-        let x = p[a] - f[a];
-        x * x * (3.0 - 2.0 * x)
-    });
-    let (x, y, z) = (f[0] as i64, f[1] as i64, f[2] as i64);
+    let mut w = [[0.0; 2]; 3];
+    let mut h = [[0u64; 2]; 3];
+    for a in 0..3 {
+        let f = floor(p[a]);
+        let x = p[a] - f;
+        let t = x * x * (3.0 - 2.0 * x);
+        w[a] = [1.0 - t, t];
+        // The axis's two lattice coordinates, hashed once.
+        let i = f as i64;
+        h[a] = [(i as u64).wrapping_mul(LATTICE_MUL[a]), ((i + 1) as u64).wrapping_mul(LATTICE_MUL[a])];
+    }
+    let wxy = [w[0][0] * w[1][0], w[0][1] * w[1][0], w[0][0] * w[1][1], w[0][1] * w[1][1]];
     let mut acc = 0.0;
-    for c in 0..8 {
-        let (dx, dy, dz) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
-        let w = (if dx == 1 { t[0] } else { 1.0 - t[0] })
-            * (if dy == 1 { t[1] } else { 1.0 - t[1] })
-            * (if dz == 1 { t[2] } else { 1.0 - t[2] });
-        acc += w * lattice(x + dx, y + dy, z + dz);
+    for dz in 0..2 {
+        for dy in 0..2 {
+            for dx in 0..2 {
+                acc += wxy[dy * 2 + dx] * w[2][dz] * lattice(h[0][dx], h[1][dy], h[2][dz]);
+            }
+        }
     }
     acc
 }

@@ -18,6 +18,7 @@ pub mod report;
 pub mod robot;
 pub mod runner;
 pub mod scenario;
+pub mod tile_rays;
 pub mod world;
 
 use std::path::PathBuf;

@@ -20,8 +20,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::World;
 use crate::appearance::Variety;
+use crate::tile_rays::TileRays;
 use plantnav::camera::{DepthImage, PinholeIntrinsics};
 use plantnav::frame::SemanticClass;
+
+/// Edge of the pixel tiles whose rays are cast together, pixels (8 and 12
+/// were slower: more walks of the BVH; 32 too: more candidates a ray).
+const TILE: usize = 16;
 
 /// Label value for pixels that see nothing (sky, beyond range).
 pub const NO_LABEL: u8 = 255;
@@ -244,14 +249,36 @@ impl Renderer {
         let mut cos = vec![1.0f32; n];
         // max(0): a NaN or negative sigma (unvalidated settings) means no noise, not a panic.
         let rgb_noise = Normal::new(0.0, self.noise.rgb_sigma.max(0.0)).expect("sigma is finite and >= 0");
+        // Per pixel: the unit ray (map frame) and the length of its camera
+        // ray at depth 1.
+        let ray = |col: usize, row: usize| {
+            let ray_c = k.back_project_pixel(col as u32, row as u32, 1.0).coords;
+            let dir_len = ray_c.norm();
+            (rig.t_map_camera.rotation * (ray_c / dir_len), dir_len)
+        };
+        // Hits a tile at a time (see `TileRays`), shading in pixel order
+        // after, so that the noise falls on the same pixels.
+        let rays: Vec<(Vector3<f64>, f64)> = (0..n).map(|i| ray(i % w, i / w)).collect();
+        let mut hits = vec![None; n];
+        let mut tile = TileRays::default();
+        for r0 in (0..h).step_by(TILE) {
+            for c0 in (0..w).step_by(TILE) {
+                let (r1, c1) = ((r0 + TILE).min(h) - 1, (c0 + TILE).min(w) - 1);
+                let corners = [(c0, r0), (c1, r0), (c1, r1), (c0, r1)].map(|(c, r)| rays[r * w + c].0);
+                tile.collect(world, origin, corners, self.noise.max_depth);
+                for row in r0..=r1 {
+                    for col in c0..=c1 {
+                        hits[row * w + col] = tile.cast(world, &rays[row * w + col].0);
+                    }
+                }
+            }
+        }
         for row in 0..h {
             for col in 0..w {
                 let i = row * w + col;
-                let ray_c = k.back_project_pixel(col as u32, row as u32, 1.0).coords;
-                let dir_len = ray_c.norm();
-                let dir = rig.t_map_camera.rotation * (ray_c / dir_len);
+                let (dir, dir_len) = rays[i];
                 let mut colour = self.lighting.sky;
-                if let Some(hit) = world.cast_ray(&origin, &dir, self.noise.max_depth) {
+                if let Some(hit) = hits[i] {
                     let p = origin + dir * hit.toi;
                     let (appearance, class, traversable, part) = match hit.primitive {
                         Some(j) => {

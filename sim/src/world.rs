@@ -10,6 +10,7 @@
 use std::path::Path;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
 use parry3d_f64::query::Ray;
 use parry3d_f64::shape::{Ball, Capsule, Compound, Cuboid, Cylinder, SharedShape};
@@ -243,6 +244,7 @@ pub struct World {
     /// The floor.
     pub ground: GroundKind,
     primitives: Vec<Primitive>,
+    aabbs: Vec<Aabb>,
     bvh: Bvh,
     blocking: Option<Compound>,
 }
@@ -561,7 +563,7 @@ pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut V
 /// inverse direction), `f64::MAX` when it misses or enters beyond `max`:
 /// parry's general AABB cast was most of the frame time.
 #[inline]
-fn slab(o: &Point3<f64>, inv_d: &Vector3<f64>, mins: &Point3<f64>, maxs: &Point3<f64>, max: f64) -> f64 {
+pub(crate) fn slab(o: &Point3<f64>, inv_d: &Vector3<f64>, mins: &Point3<f64>, maxs: &Point3<f64>, max: f64) -> f64 {
     let (mut t0, mut t1) = (0.0f64, max);
     for a in 0..3 {
         let (ta, tb) = ((mins[a] - o[a]) * inv_d[a], (maxs[a] - o[a]) * inv_d[a]);
@@ -687,6 +689,7 @@ impl World {
         Ok(Self {
             ground,
             bvh: Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs),
+            aabbs,
             blocking: (!blocking.is_empty()).then(|| Compound::new(blocking)),
             primitives,
         })
@@ -705,15 +708,8 @@ impl World {
         let ray = Ray::new(*origin, *dir);
         let inv_dir = dir.map(|v| 1.0 / v);
         // The ground first: its distance bounds the BVH search.
-        let mut best = None;
-        let mut limit = max_toi;
-        if dir.z < 0.0 && origin.z > 0.0 {
-            let t = -origin.z / dir.z;
-            if t < max_toi {
-                best = Some(RayHit { toi: t, normal: Vector3::z(), primitive: None });
-                limit = t;
-            }
-        }
+        let mut best = Self::ground_hit(origin, dir, max_toi);
+        let limit = best.map_or(max_toi, |h| h.toi);
         // Equal times of impact (a camera inside overlapping leaves hits
         // them all at 0) go to the lowest index, so the answer does not
         // depend on the BVH's shape, which every other primitive changes.
@@ -742,9 +738,25 @@ impl World {
         best
     }
 
+    /// Where a ray (unit direction) meets the ground (z = 0) within `max_toi`.
+    pub(crate) fn ground_hit(origin: &Point3<f64>, dir: &Vector3<f64>, max_toi: f64) -> Option<RayHit> {
+        let t = -origin.z / dir.z;
+        (dir.z < 0.0 && origin.z > 0.0 && t < max_toi).then(|| RayHit { toi: t, normal: Vector3::z(), primitive: None })
+    }
+
+    /// Every primitive's bounding box, by index.
+    pub(crate) fn aabbs(&self) -> &[Aabb] {
+        &self.aabbs
+    }
+
+    /// The bounding volume hierarchy over [`aabbs`](Self::aabbs).
+    pub(crate) fn bvh(&self) -> &Bvh {
+        &self.bvh
+    }
+
     /// Time of impact and normal of a ray on primitive `i` (solid: a ray
     /// starting inside hits at 0).
-    fn cast_primitive(&self, i: usize, ray: &Ray, max_toi: f64) -> Option<(f64, Vector3<f64>)> {
+    pub(crate) fn cast_primitive(&self, i: usize, ray: &Ray, max_toi: f64) -> Option<(f64, Vector3<f64>)> {
         let p = &self.primitives[i];
         let hit = if let Some(b) = p.shape.as_ball() {
             ray_ball(&ray.origin, &ray.dir, &Point3::from(p.pose.translation.vector), b.radius)
