@@ -203,3 +203,25 @@ for leaf in tree.begin_leafs():
     assert_eq!(theirs.len(), ours.len());
     assert_eq!(theirs, ours);
 }
+
+#[test]
+fn an_absurd_epoch_saturates_the_stamps_and_fuses_on() {
+    // A saved epoch of 1e300 s and then frames stamped from 0: the epoch
+    // moves by more milliseconds than an i64 holds (found by fuzzing).
+    let frames = frames();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("map.pnvm");
+    mapped(&frames[..2]).save(&path).unwrap();
+    let text = std::fs::read(&path).unwrap();
+    let lines: Vec<&[u8]> = text.splitn(4, |&b| b == b'\n').collect();
+    let bytes = [lines[0], b"\n", lines[1], b"\n", b"1e300", b"\n", lines[3]].concat();
+    std::fs::write(&path, bytes).unwrap();
+    let mut map = VoxelMap::load(&path).unwrap();
+    let before = map.len();
+    for f in &frames[2..] {
+        map.integrate(f).unwrap();
+    }
+    assert!(map.len() >= before);
+    let (_, v) = map.iter().next().unwrap();
+    assert!(v.created() <= map.map_stamp(frames[5].stamp));
+}

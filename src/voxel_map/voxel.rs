@@ -228,7 +228,7 @@ impl Voxel {
     /// Moves every stamp `by` milliseconds earlier, saturating (the map's epoch moved).
     pub(super) fn shift_stamps(&mut self, by: i64) {
         for s in [&mut self.last_update, &mut self.created, &mut self.person_seen] {
-            s.0 = (i64::from(s.0) - by).clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32;
+            s.0 = i64::from(s.0).saturating_sub(by).clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32;
         }
     }
 
