@@ -2,10 +2,11 @@
 //! clearing.
 //!
 //! Every voxel (default 0.05 m) fuses a categorical class distribution, a
-//! traversability probability and occupancy evidence. Voxels live in a hash
-//! map keyed by their packed integer key; only voxels that have been hit
-//! exist, and voxels cleared below the free threshold are dropped, so memory
-//! follows the observed surfaces, not the volume.
+//! traversability probability and occupancy evidence in 24 bytes. Voxels
+//! live in blocks of 8³ in a hash table of blocks; only voxels that have
+//! been hit exist, and voxels cleared below the free threshold are dropped,
+//! so memory follows the observed surfaces, not the volume, and a frame's
+//! cost follows what it sees, not the map's size.
 
 mod blocks;
 mod clearing;
