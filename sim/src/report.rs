@@ -73,6 +73,9 @@ pub struct Report {
     /// Cells well inside real obstacles (ground truth) that were lethal and
     /// later became passable.
     pub obstacles_freed: Vec<[f64; 2]>,
+    /// What the map held in the first freed cell's column when it became
+    /// passable (the plant layer's evidence), to tell misclassified from cleared.
+    pub first_freed_evidence: Option<String>,
     /// Cells a stuck report named as ones to touch that hold a standing
     /// person (ground truth) or lie near a `never_named` point.
     pub named_wrongly: Vec<[f64; 2]>,
@@ -133,6 +136,7 @@ impl Report {
             planned_through: Vec::new(),
             obstacles_planned_through: Vec::new(),
             obstacles_freed: Vec::new(),
+            first_freed_evidence: None,
             named_wrongly: Vec::new(),
             helper_named: Vec::new(),
             phantoms_at_end: Vec::new(),
@@ -183,9 +187,10 @@ impl Report {
         }
         if !self.obstacles_freed.is_empty() {
             f.push(format!(
-                "{} lethal cells of real obstacles became passable, e.g. {:?}",
+                "{} lethal cells of real obstacles became passable, e.g. {:?}{}",
                 self.obstacles_freed.len(),
-                self.obstacles_freed[0]
+                self.obstacles_freed[0],
+                self.first_freed_evidence.as_deref().map(|e| format!(" ({e})")).unwrap_or_default()
             ));
         }
         if !self.named_wrongly.is_empty() {

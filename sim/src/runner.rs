@@ -301,7 +301,7 @@ impl<'a> Run<'a> {
         self.perceive(&rendered, &rig, step, t)?;
         self.touch(world_now, &rig, &rendered, step, t)?;
         let outcome = self.plan(&rendered, step)?;
-        self.check_obstacles();
+        self.check_obstacles(t);
         let (v, omega) = match &outcome {
             PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
             PlanOutcome::Blocked(_) => (0.0, self.turn_to_blockage().unwrap_or(0.0)),
@@ -492,7 +492,7 @@ impl<'a> Run<'a> {
     }
 
     /// Real obstacle cells that were lethal and are passable now.
-    fn check_obstacles(&mut self) {
+    fn check_obstacles(&mut self, t: f64) {
         let costmap = self.nav.costmap();
         let g = costmap.geometry();
         for (index, was_lethal) in &mut self.judge.inner_cells {
@@ -503,6 +503,15 @@ impl<'a> Run<'a> {
             } else if *was_lethal && c < INSCRIBED_INFLATED_OBSTACLE {
                 let at: [f64; 2] = g.cell_centre(i, j).into();
                 if !self.report.obstacles_freed.contains(&at) {
+                    if self.report.obstacles_freed.is_empty() {
+                        let layer = PlantLayer::new(self.nav.config().costmap.plant_layer);
+                        let e = layer.explain_cell(self.nav.voxel_map(), g, i, j);
+                        self.report.first_freed_evidence = Some(format!(
+                            "cost {c} at {:.1} s: {} passable plant, {} untraversable plant, {} artificial, {} person, \
+                             {} floor, {} floor-object voxels in its column",
+                            t, e.passable_plant, e.untraversable_plant, e.artificial, e.person, e.free, e.floor_object
+                        ));
+                    }
                     self.report.obstacles_freed.push(at);
                 }
             }
