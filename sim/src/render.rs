@@ -21,12 +21,27 @@ use serde::{Deserialize, Serialize};
 use crate::World;
 use crate::appearance::Variety;
 use crate::tile_rays::TileRays;
+use crate::world::RayHit;
 use plantnav::camera::{DepthImage, PinholeIntrinsics};
 use plantnav::frame::SemanticClass;
 
 /// Edge of the pixel tiles whose rays are cast together, pixels (8 and 12
 /// were slower: more walks of the BVH; 32 too: more candidates a ray).
 const TILE: usize = 16;
+
+/// Per pixel: the unit ray (map frame) with its camera ray's length at
+/// depth 1, and what it hit.
+#[derive(Default)]
+struct PixelRays {
+    rays: Vec<(Vector3<f64>, f64)>,
+    hits: Vec<Option<RayHit>>,
+}
+
+thread_local! {
+    /// Kept from frame to frame: 6 MB of fresh pages a frame cost a tenth
+    /// of the frame in page faults.
+    static SCRATCH: std::cell::RefCell<PixelRays> = std::cell::RefCell::default();
+}
 
 /// Label value for pixels that see nothing (sky, beyond range).
 pub const NO_LABEL: u8 = 255;
@@ -258,8 +273,11 @@ impl Renderer {
         };
         // Hits a tile at a time (see `TileRays`), shading in pixel order
         // after, so that the noise falls on the same pixels.
-        let rays: Vec<(Vector3<f64>, f64)> = (0..n).map(|i| ray(i % w, i / w)).collect();
-        let mut hits = vec![None; n];
+        let PixelRays { mut rays, mut hits } = SCRATCH.take();
+        rays.clear();
+        rays.extend((0..n).map(|i| ray(i % w, i / w)));
+        hits.clear();
+        hits.resize(n, None);
         let mut tile = TileRays::default();
         for r0 in (0..h).step_by(TILE) {
             for c0 in (0..w).step_by(TILE) {
@@ -303,6 +321,7 @@ impl Renderer {
                 out.rgb[i] = colour.map(|c| srgb(c + rgb_noise.sample(&mut rng) as f32));
             }
         }
+        SCRATCH.set(PixelRays { rays, hits });
         out.depth = DepthImage::new(k.width, k.height, self.sensor_depth(&out.true_depth, &cos, w, h, &mut rng))
             .expect("sized");
         out
