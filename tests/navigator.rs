@@ -380,3 +380,27 @@ fn a_person_in_the_way_is_never_named_nor_touched() {
     let e = nav.hand(&s.hand(), stamp).unwrap();
     assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NothingTouched, .. })), "{e:?}");
 }
+
+#[test]
+fn a_saved_map_loads_into_a_new_navigator_with_the_same_costmap() {
+    // A robot that comes back: the map of the last run, its costmap rebuilt
+    // from it before any frame; a map made with other settings is refused.
+    let s = row_end();
+    let nav = s.navigator(3);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("greenhouse.pnvm");
+    nav.save_map(&path).unwrap();
+    let mut again = Navigator::new(config()).unwrap().with_head(toy_head()).unwrap();
+    again.load_map(&path).unwrap();
+    assert_eq!(again.voxel_map().len(), nav.voxel_map().len());
+    assert_eq!(again.costmap().costs(), nav.costmap().costs(), "the same costmap");
+    assert!(lethal(&again, LEAVES.0, LEAVES.1) && lethal(&again, WALL.0, WALL.1));
+    // It fuses on: a later frame is taken, not dropped as older than the last.
+    s.step(&mut again, 3.0 * DT);
+    let mut other = config();
+    other.costmap.resolution = 0.1;
+    let mut coarse = Navigator::new(other).unwrap();
+    let e = coarse.load_map(&path).unwrap_err().to_string();
+    assert!(e.contains("mapped with") && e.contains("voxel_size: 0.05"), "{e}");
+    assert!(coarse.load_map(&dir.path().join("none.pnvm")).is_err());
+}

@@ -103,6 +103,12 @@ pub enum NavigatorError {
     /// A pose or time was not finite.
     #[error(transparent)]
     Progress(#[from] ProgressError),
+    /// A saved voxel map could not be read or written.
+    #[error(transparent)]
+    MapFile(#[from] crate::voxel_map::MapFileError),
+    /// A saved voxel map was made with other mapping settings.
+    #[error("saved map: {0}")]
+    MapSettings(String),
     /// `plan` was called before a goal or a base pose was set.
     #[error("no {0} yet: call set_{0} first")]
     NotReady(&'static str),
@@ -1008,6 +1014,36 @@ impl<'s> Navigator<'s> {
         if let Some(r) = &self.refiner {
             self.refiner = Some(Refiner::new(r.head().clone(), self.config.refine)?);
         }
+        (self.goal, self.stuck, self.blocked_since, self.path, self.last_stamp) = (None, None, None, None, None);
+        self.progress.reset();
+        Ok(())
+    }
+
+    /// Saves the voxel map atomically (see [`VoxelMap::save`]), for a
+    /// robot that comes back to the same greenhouse: [`load_map`](Self::load_map).
+    pub fn save_map(&self, path: &Path) -> Result<(), NavigatorError> {
+        Ok(self.map.save(path)?)
+    }
+
+    /// Replaces the voxel map by one saved before with the same mapping
+    /// settings and rebuilds the costmap from it. The plan, the goal and
+    /// the stuck state are forgotten (as by [`reset`](Self::reset)); the
+    /// head, its rows and the known structure are kept.
+    pub fn load_map(&mut self, path: &Path) -> Result<(), NavigatorError> {
+        let map = VoxelMap::load(path)?;
+        let ours = self.config.voxel_map();
+        if *map.config() != ours {
+            return Err(NavigatorError::MapSettings(format!(
+                "{} was mapped with {:?}, this navigator maps with {:?}",
+                path.display(),
+                map.config(),
+                ours
+            )));
+        }
+        self.map = map;
+        (self.costmap, self.fixed) = build_costmap(&self.config, self.structure.as_ref())?;
+        self.map.mark_all_dirty();
+        self.update_costmap();
         (self.goal, self.stuck, self.blocked_since, self.path, self.last_stamp) = (None, None, None, None, None);
         self.progress.reset();
         Ok(())

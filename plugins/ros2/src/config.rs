@@ -198,9 +198,26 @@ pub struct NodeConfig {
     /// or a viewer's URL (`rerun+http://127.0.0.1:9876/proxy`).
     #[serde(default)]
     pub rerun: Option<String>,
+    /// A voxel map that outlives the node: loaded at start when the file
+    /// exists, saved there (atomically) when the node stops and every
+    /// `save_every_s` while it runs.
+    #[serde(default)]
+    pub voxel_map: Option<VoxelMapFile>,
     /// Publications.
     #[serde(default)]
     pub publish: PublishConfig,
+}
+
+/// Where the node keeps its voxel map between runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VoxelMapFile {
+    /// The saved map (`VoxelMap::save`'s format); relative to the config file.
+    pub path: PathBuf,
+    /// Also save every this many seconds (0: only when the node stops), so
+    /// a crash loses at most this much.
+    #[serde(default)]
+    pub save_every_s: f64,
 }
 
 fn default_name() -> String {
@@ -253,6 +270,7 @@ impl NodeConfig {
             navigator: NavigatorConfig::default(),
             known_structure: None,
             rerun: None,
+            voxel_map: None,
             publish: PublishConfig::default(),
         }
     }
@@ -265,7 +283,8 @@ impl NodeConfig {
         let mut c: NodeConfig =
             toml::from_str(&text).map_err(|e| bad(plantnav::input_file::short_message(&e.to_string())))?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        for p in [&mut c.model.model, &mut c.head].into_iter().chain(c.known_structure.as_mut()) {
+        let map_file = c.voxel_map.as_mut().map(|m| &mut m.path);
+        for p in [&mut c.model.model, &mut c.head].into_iter().chain(c.known_structure.as_mut()).chain(map_file) {
             if p.is_relative() {
                 *p = dir.join(&*p);
             }
@@ -308,6 +327,11 @@ impl NodeConfig {
         }
         if self.publish.frame_id.trim().is_empty() {
             return Err("publish.frame_id must not be empty".into());
+        }
+        if let Some(m) = &self.voxel_map
+            && !(m.save_every_s.is_finite() && m.save_every_s >= 0.0)
+        {
+            return Err(format!("voxel_map.save_every_s = {}: must be finite and >= 0", m.save_every_s));
         }
         self.pose.validate()?;
         self.sync.validate()?;

@@ -19,7 +19,8 @@
 //! - `{"event": "dropped", "reason"}` — a message was unusable (at most one
 //!   a second, with the count since the last).
 
-use std::time::Instant;
+use std::path::Path;
+use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Point2, Vector3};
 use plantnav::camera::PinholeIntrinsics;
@@ -131,6 +132,13 @@ impl NodeCore {
                 .map_err(|e| NodeError::Config { path: path.display().to_string(), message: e.to_string() })?;
             navigator = navigator.with_known_structure(grid)?;
         }
+        if let Some(file) = config.voxel_map.as_ref().filter(|f| f.path.exists()) {
+            navigator.load_map(&file.path).map_err(|e| NodeError::Config {
+                path: file.path.display().to_string(),
+                message: format!("voxel map: {e}"),
+            })?;
+            tracing::info!(path = %file.path.display(), voxels = navigator.voxel_map().len(), "voxel map loaded");
+        }
         let t = &config.topics;
         let pose_topic = match config.pose {
             PoseSource::PoseStamped => &t.camera_pose,
@@ -171,6 +179,22 @@ impl NodeCore {
     /// The navigator (costmap, voxel map, head, stuck state).
     pub fn navigator(&self) -> &Navigator<'static> {
         &self.navigator
+    }
+
+    /// Saves the voxel map to the configured file (atomically); the file, or
+    /// `None` when the config names none.
+    pub fn save_map(&self) -> Result<Option<&Path>, NodeError> {
+        let Some(file) = &self.config.voxel_map else { return Ok(None) };
+        self.navigator.save_map(&file.path).map_err(|e| NodeError::Config {
+            path: file.path.display().to_string(),
+            message: format!("voxel map: {e}"),
+        })?;
+        Ok(Some(&file.path))
+    }
+
+    /// Time between saves of the voxel map while running (`None`: only at stop, or no file).
+    pub fn map_save_interval(&self) -> Option<Duration> {
+        self.config.voxel_map.as_ref().filter(|f| f.save_every_s > 0.0).map(|f| Duration::from_secs_f64(f.save_every_s))
     }
 
     /// Counts so far.

@@ -240,9 +240,19 @@ impl PlantnavNode {
         arrived
     }
 
-    /// Spins until `stop` is set, sleeping briefly when nothing arrived.
+    /// Saves the voxel map where the config says, logging the outcome (a
+    /// failed save keeps the last good file).
+    fn save_map(&self) {
+        match self.core.save_map() {
+            Ok(Some(path)) => info!(path = %path.display(), "voxel map saved"),
+            Ok(None) => {}
+            Err(e) => warn!(error = %e, "voxel map not saved"),
+        }
+    }
+
+    /// Spins until `stop` is set, sleeping briefly when nothing arrived; then saves the voxel map.
     pub fn run(&mut self, stop: &Arc<AtomicBool>) -> NodeStats {
-        let mut report = Instant::now();
+        let (mut report, mut saved) = (Instant::now(), Instant::now());
         while !stop.load(Ordering::Relaxed) {
             if !self.spin_once() {
                 std::thread::sleep(Duration::from_millis(2));
@@ -251,7 +261,12 @@ impl PlantnavNode {
                 info!(stats = ?self.stats(), "running");
                 report = Instant::now();
             }
+            if self.core.map_save_interval().is_some_and(|every| saved.elapsed() >= every) {
+                self.save_map();
+                saved = Instant::now();
+            }
         }
+        self.save_map();
         if let Some(r) = &self.recording
             && let Err(e) = r.flush_blocking()
         {

@@ -407,3 +407,38 @@ fn the_node_records_every_stage_to_rerun() {
         assert!(n >= frames.len(), "{path}: {n} rows for {} frames; logged: {paths:?}", frames.len());
     }
 }
+
+#[test]
+fn the_voxel_map_outlives_the_node() {
+    // A node with a map file: saved when asked (as at stop), loaded by the
+    // next node before any frame, so the crate is lethal at once; a damaged
+    // file stops the start with its name, and a bad interval is named.
+    let dir = tempfile::tempdir().unwrap();
+    let file = plantnav_ros2::config::VoxelMapFile { path: dir.path().join("bay.pnvm"), save_every_s: 30.0 };
+    let with_file = NodeConfig { voxel_map: Some(file.clone()), ..config() };
+    let mut core = NodeCore::new(with_file.clone()).unwrap();
+    assert_eq!(core.map_save_interval(), Some(std::time::Duration::from_secs(30)));
+    for f in &crate_frames(10, 100.0, 320, 240).unwrap() {
+        feed(&mut core, f);
+    }
+    assert_eq!(core.save_map().unwrap(), Some(file.path.as_path()));
+    let next = NodeCore::new(with_file.clone()).unwrap();
+    assert_eq!(next.navigator().voxel_map().len(), core.navigator().voxel_map().len());
+    assert_eq!(next.navigator().costmap().costs(), core.navigator().costmap().costs());
+    let grid = next.navigator().costmap().to_occupancy_grid();
+    let (_, expected) = crate_scene();
+    let g = grid.geometry;
+    for p in expected.lethal {
+        let (i, j) = g.world_to_cell(p[0], p[1]).unwrap();
+        assert_eq!(grid.data[g.index(i, j)], 100, "the crate at {p:?} before any frame");
+    }
+    std::fs::write(&file.path, b"plantnav voxel map 2\nnot json\n").unwrap();
+    let e = NodeCore::new(with_file.clone()).err().unwrap().to_string();
+    assert!(e.contains("bay.pnvm") && e.contains("configuration"), "{e}");
+    let bad = NodeConfig {
+        voxel_map: Some(plantnav_ros2::config::VoxelMapFile { save_every_s: f64::NAN, ..file }),
+        ..config()
+    };
+    assert!(bad.validate().unwrap_err().contains("voxel_map.save_every_s"));
+    assert_eq!(NodeCore::new(config()).unwrap().save_map().unwrap(), None, "no file, no save");
+}
