@@ -30,11 +30,14 @@ use plantnav::frame::SemanticClass;
 const TILE: usize = 16;
 
 /// Per pixel: the unit ray (map frame) with its camera ray's length at
-/// depth 1, and what it hit.
+/// depth 1, what it hit, the cosine of its incidence, and the sensor's
+/// depth before registration.
 #[derive(Default)]
 struct PixelRays {
     rays: Vec<(Vector3<f64>, f64)>,
     hits: Vec<Option<RayHit>>,
+    cos: Vec<f32>,
+    raw: Vec<f32>,
 }
 
 thread_local! {
@@ -261,7 +264,6 @@ impl Renderer {
             variety: vec![NO_LABEL; n],
             part: vec![NO_LABEL; n],
         };
-        let mut cos = vec![1.0f32; n];
         // max(0): a NaN or negative sigma (unvalidated settings) means no noise, not a panic.
         let rgb_noise = Normal::new(0.0, self.noise.rgb_sigma.max(0.0)).expect("sigma is finite and >= 0");
         // Per pixel: the unit ray (map frame) and the length of its camera
@@ -273,7 +275,9 @@ impl Renderer {
         };
         // Hits a tile at a time (see `TileRays`), shading in pixel order
         // after, so that the noise falls on the same pixels.
-        let PixelRays { mut rays, mut hits } = SCRATCH.take();
+        let PixelRays { mut rays, mut hits, mut cos, mut raw } = SCRATCH.take();
+        cos.clear();
+        cos.resize(n, 1.0);
         rays.clear();
         rays.extend((0..n).map(|i| ray(i % w, i / w)));
         hits.clear();
@@ -321,17 +325,27 @@ impl Renderer {
                 out.rgb[i] = colour.map(|c| srgb(c + rgb_noise.sample(&mut rng) as f32));
             }
         }
-        SCRATCH.set(PixelRays { rays, hits });
-        out.depth = DepthImage::new(k.width, k.height, self.sensor_depth(&out.true_depth, &cos, w, h, &mut rng))
-            .expect("sized");
+        let depth = self.sensor_depth(&out.true_depth, &cos, w, h, &mut rng, &mut raw);
+        out.depth = DepthImage::new(k.width, k.height, depth).expect("sized");
+        SCRATCH.set(PixelRays { rays, hits, cos, raw });
         out
     }
 
     /// Applies the depth noise model to exact depths.
-    fn sensor_depth(&self, truth: &[f32], cos: &[f32], w: usize, h: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    /// `raw` is scratch space for the depth before registration.
+    fn sensor_depth(
+        &self,
+        truth: &[f32],
+        cos: &[f32],
+        w: usize,
+        h: usize,
+        rng: &mut ChaCha8Rng,
+        raw: &mut Vec<f32>,
+    ) -> Vec<f32> {
         let nz = &self.noise;
         let unit = Normal::new(0.0, 1.0).expect("unit normal");
-        let mut raw = vec![f32::NAN; w * h];
+        raw.clear();
+        raw.resize(w * h, f32::NAN);
         for row in 0..h {
             for col in 0..w {
                 let i = row * w + col;
