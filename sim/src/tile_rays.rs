@@ -108,7 +108,7 @@ impl TileRays {
             }
             let i = i as usize;
             let Some((toi, normal)) = world.cast_primitive(i, &ray, bound) else { continue };
-            let closer = nearest.is_none_or(|n| (toi, i) < (n.toi, n.primitive.unwrap_or(usize::MAX)));
+            let closer = nearest.is_none_or(|n| n.beaten_by(toi, i));
             if toi < limit && closer {
                 nearest = Some(RayHit { toi, normal, primitive: Some(i) });
                 bound = toi;

@@ -239,6 +239,14 @@ pub struct RayHit {
     pub primitive: Option<usize>,
 }
 
+impl RayHit {
+    /// Whether a hit at `toi` on primitive `i` wins over this one: nearer,
+    /// or as near with a lower index (so the BVH's shape never decides).
+    pub(crate) fn beaten_by(&self, toi: f64, i: usize) -> bool {
+        (toi, i) < (self.toi, self.primitive.unwrap_or(usize::MAX))
+    }
+}
+
 /// A world ready for ray casting and contact queries.
 pub struct World {
     /// The floor.
@@ -724,7 +732,7 @@ impl World {
                 |i, best| {
                     let (toi, normal) = self.cast_primitive(i as usize, &ray, best)?;
                     let i = i as usize;
-                    let closer = nearest.get().is_none_or(|n| (toi, i) < (n.toi, n.primitive.unwrap_or(usize::MAX)));
+                    let closer = nearest.get().is_none_or(|n| n.beaten_by(toi, i));
                     if toi < limit && closer {
                         nearest.set(Some(RayHit { toi, normal, primitive: Some(i) }));
                     }
