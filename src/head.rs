@@ -164,6 +164,13 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// The cosine of two unit vectors: their dot product, which rounding can
+/// push just past ±1, kept in [-1, 1] (a threshold taken from it must be
+/// a valid `min_cos`).
+pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
+    dot(a, b).clamp(-1.0, 1.0)
+}
+
 impl PixelPrediction {
     /// The most probable class (ties go to the lower channel).
     pub fn class(&self) -> SemanticClass {
@@ -408,6 +415,18 @@ impl CosineHead {
 mod tests {
     use super::*;
     use crate::scene_model::FeatureMap;
+
+    #[test]
+    fn a_unit_vector_with_itself_has_a_cosine_of_at_most_one() {
+        // Rounding gives this vector a dot product with itself of 1 + 1 ulp.
+        let x = [0.056_226_548_f32, 0.750_658_99, 0.652_311_1, 0.088_543_75];
+        let w = normalised(&x).unwrap();
+        assert!(dot(&w, &x) > 1.0, "the case this test is for");
+        assert_eq!(cosine(&w, &x), 1.0);
+        let mut r = HeadRow::new(SemanticClass::Plant, RowOrigin::Imprinted, w.clone());
+        r.min_cos = Some(cosine(&w, &x));
+        crate::synthetic::toy_head().push_row(r).unwrap();
+    }
 
     fn row(class: SemanticClass, weight: Vec<f32>) -> HeadRow {
         HeadRow::new(class, RowOrigin::Base, weight)

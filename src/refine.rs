@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::anchors::RowAnchors;
 use crate::frame::{Frame, SemanticClass, SemanticImage};
-use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, dot};
+use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, cosine};
 use crate::imprint::{ImprintError, ImprintMethod, ImprintPair, imprint};
 use crate::keyframes::{Keyframe, KeyframeCache};
 use crate::scene_model::FeatureMap;
@@ -635,7 +635,7 @@ impl Refiner {
         let clock = Instant::now();
         let masked_cos: Vec<f32> = pairs
             .iter()
-            .flat_map(|p| p.features.pixels().zip(p.mask).filter(|(_, m)| **m > 0.0).map(|(x, _)| dot(&weight, x)))
+            .flat_map(|p| p.features.pixels().zip(p.mask).filter(|(_, m)| **m > 0.0).map(|(x, _)| cosine(&weight, x)))
             .collect();
         let mut new_row = HeadRow {
             min_margin: (self.config.min_margin > 0.0).then_some(self.config.min_margin),
@@ -710,7 +710,7 @@ impl Refiner {
                     continue;
                 }
                 if candidate.predict_where(x, |r| r == new_row || speaks(i, r)).is_plant() {
-                    flips.push(dot(weight, x));
+                    flips.push(cosine(weight, x));
                 }
             }
         }
