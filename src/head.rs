@@ -418,8 +418,9 @@ mod tests {
 
     #[test]
     fn a_unit_vector_with_itself_has_a_cosine_of_at_most_one() {
-        // Rounding gives this vector a dot product with itself of 1 + 1 ulp.
-        let x = [0.056_226_548_f32, 0.750_658_99, 0.652_311_1, 0.088_543_75];
+        // Rounding gives this vector (≈ 0.056, 0.751, 0.652, 0.089) a dot
+        // product with its normalised self of 1 + 1 ulp.
+        let x = [0x3d66_4dcf_u32, 0x3f40_2b30, 0x3f26_fddc, 0x3db5_566d].map(f32::from_bits);
         let w = normalised(&x).unwrap();
         assert!(dot(&w, &x) > 1.0, "the case this test is for");
         assert_eq!(cosine(&w, &x), 1.0);

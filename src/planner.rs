@@ -346,6 +346,39 @@ impl Planner {
         Ok(PlanOutcome::Blocked(Blockage { blocking_cells, impassable_on_path, relaxed_path: cells }))
     }
 
+    /// Per cell (row-major, as [`Costmap2D::costs`]), whether a path from
+    /// `start` can reach it: the cells connected to it through cells the
+    /// planner may enter, never through impassable cells of `fixed`. Since
+    /// a diagonal step may not cut a corner past an impassable cell, this
+    /// is 4-connected reachability. A start outside the map reaches nothing.
+    pub fn reachable(&self, costmap: &Costmap2D, fixed: Option<&Costmap2D>, start: (f64, f64)) -> Vec<bool> {
+        let g = *costmap.geometry();
+        let mut seen = vec![false; g.len()];
+        let Some(s) = g.world_to_cell(start.0, start.1) else { return seen };
+        let enterable = |i: u32, j: u32| {
+            let hard =
+                fixed.is_some_and(|f| f.cost(i, j) >= INSCRIBED_INFLATED_OBSTACLE && f.cost(i, j) != NO_INFORMATION);
+            !hard && self.passable_cost(costmap.cost(i, j)).is_some()
+        };
+        seen[g.index(s.0, s.1)] = true;
+        let mut stack = vec![s];
+        while let Some((i, j)) = stack.pop() {
+            let (i, j) = (i64::from(i), i64::from(j));
+            for (ni, nj) in [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)] {
+                if ni < 0 || nj < 0 || ni >= i64::from(g.width) || nj >= i64::from(g.height) {
+                    continue;
+                }
+                let (ni, nj) = (ni as u32, nj as u32);
+                let k = g.index(ni, nj);
+                if !seen[k] && enterable(ni, nj) {
+                    seen[k] = true;
+                    stack.push((ni, nj));
+                }
+            }
+        }
+        seen
+    }
+
     /// The lethal (or disallowed unknown) cells that make these cells impassable.
     fn blockers(&self, costmap: &Costmap2D, impassable: &[(u32, u32)]) -> Vec<(u32, u32)> {
         let g = costmap.geometry();
@@ -459,6 +492,41 @@ mod tests {
         assert_eq!(b.impassable_on_path.len(), 1);
         assert_eq!(b.blocking_cells.len(), 1);
         assert_eq!(b.blocking_cells[0].0, 15);
+    }
+
+    #[test]
+    fn reachable_cells_stop_at_walls_and_never_cut_a_corner() {
+        // A closed ring of lethal cells around (5, 5), open everywhere else;
+        // a diagonal pair of lethal cells at (1, 8) and (2, 9) seals (1, 9).
+        let mut m = grid(12, 12);
+        for k in 3..=7 {
+            for (i, j) in [(k, 3), (k, 7), (3, k), (7, k)] {
+                m.set_cost(i, j, LETHAL_OBSTACLE);
+            }
+        }
+        m.set_cost(0, 9, LETHAL_OBSTACLE);
+        m.set_cost(1, 8, LETHAL_OBSTACLE);
+        m.set_cost(2, 9, LETHAL_OBSTACLE);
+        m.set_cost(1, 10, LETHAL_OBSTACLE);
+        let g = *m.geometry();
+        let planner = Planner::default();
+        let r = planner.reachable(&m, None, (0.05, 0.05));
+        assert!(r[g.index(11, 11)] && r[g.index(2, 5)]);
+        assert!(!r[g.index(5, 5)], "inside the ring");
+        assert!(!r[g.index(3, 3)], "the wall itself");
+        assert!(!r[g.index(1, 9)], "only diagonals lead in, and they cut corners");
+        // The planner agrees: no path into the ring or the sealed cell.
+        for to in [(0.55, 0.55), (0.15, 0.95)] {
+            assert!(!planner.plan(&m, (0.05, 0.05), to).unwrap().is_path(), "{to:?}");
+        }
+        // Inside the ring, the ring is all there is; fixed structure walls too.
+        assert_eq!(planner.reachable(&m, None, (0.55, 0.55)).iter().filter(|v| **v).count(), 9);
+        let mut fixed = grid(12, 12);
+        for j in 0..12 {
+            fixed.set_cost(9, j, LETHAL_OBSTACLE);
+        }
+        assert!(!planner.reachable(&m, Some(&fixed), (0.05, 0.05))[g.index(11, 11)]);
+        assert!(planner.reachable(&m, None, (-1.0, 0.0)).iter().all(|v| !v));
     }
 
     #[test]

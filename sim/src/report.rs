@@ -73,6 +73,11 @@ pub struct Report {
     /// Cells well inside real obstacles (ground truth) that were lethal and
     /// later became passable.
     pub obstacles_freed: Vec<[f64; 2]>,
+    /// Cells well inside real obstacles that were lethal and became
+    /// passable, but that no path from the robot could reach at any step
+    /// since (lethal cells wall them off: the inside of a wall whose face
+    /// stays lethal, say). Not a failure; listed to be seen.
+    pub obstacles_walled_off: Vec<[f64; 2]>,
     /// What the map held in the first freed cell's column when it became
     /// passable (the plant layer's evidence), to tell misclassified from cleared.
     pub first_freed_evidence: Option<String>,
@@ -136,6 +141,7 @@ impl Report {
             planned_through: Vec::new(),
             obstacles_planned_through: Vec::new(),
             obstacles_freed: Vec::new(),
+            obstacles_walled_off: Vec::new(),
             first_freed_evidence: None,
             named_wrongly: Vec::new(),
             helper_named: Vec::new(),
@@ -252,8 +258,10 @@ impl std::fmt::Display for Report {
         )?;
         writeln!(
             f,
-            "  real obstacles: {} cells freed, {} cells entered by a plan; cells named wrongly: {} (where the helper stood: {})",
+            "  real obstacles: {} cells freed ({} more walled off), {} cells entered by a plan; cells named wrongly: {} \
+             (where the helper stood: {})",
             self.obstacles_freed.len(),
+            self.obstacles_walled_off.len(),
             self.obstacles_planned_through.len(),
             self.named_wrongly.len(),
             self.helper_named.len()

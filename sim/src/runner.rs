@@ -16,15 +16,13 @@ use std::time::Instant;
 
 use nalgebra::{Point2, Point3};
 use plantnav::camera::PinholeIntrinsics;
-use plantnav::costmap::{
-    Costmap2D, CostmapGeometry, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION, PlantLayer,
-};
+use plantnav::costmap::{Costmap2D, CostmapGeometry, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, PlantLayer};
 use plantnav::frame::{Frame, SemanticClass};
 use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
 use plantnav::log_sink::{EventLevel, LogSink, NullSink};
 use plantnav::navigator::{BasePose, NavEvent, Navigator, NavigatorError, StuckReport};
-use plantnav::planner::PlanOutcome;
+use plantnav::planner::{PlanOutcome, Planner};
 use plantnav::scene_model::{RgbImage, SceneModel};
 use plantnav::voxel_map::VoxelMap;
 
@@ -174,8 +172,11 @@ struct Run<'a> {
 
 /// Ground truth the report is judged against, beyond the scenario's points.
 struct Judge {
-    /// Cells (indices) a real obstacle overlaps: no path may enter them.
+    /// Cells (indices, sorted) a real obstacle overlaps: no path may enter
+    /// them once the robot has seen what stands there.
     obstacle_cells: Vec<usize>,
+    /// Per obstacle cell: whether it was lethal at some step.
+    obstacle_lethal_seen: Vec<bool>,
     /// Cells well inside real obstacles, and whether each was lethal yet.
     inner_cells: Vec<(usize, bool)>,
     /// Per `stay_lethal` point: whether its cell was lethal at some step.
@@ -206,7 +207,16 @@ impl Judge {
             .filter_map(|o| if let ObjectSpec::Person { at } = o { Some(*at) } else { None })
             .collect();
         let stay_lethal_seen = vec![false; scenario.spec.expect.stay_lethal.len()];
-        Self { obstacle_cells, inner_cells, stay_lethal_seen, people, last_touch: None, last_stuck: None }
+        let obstacle_lethal_seen = vec![false; obstacle_cells.len()];
+        Self {
+            obstacle_cells,
+            obstacle_lethal_seen,
+            inner_cells,
+            stay_lethal_seen,
+            people,
+            last_touch: None,
+            last_stuck: None,
+        }
     }
 }
 
@@ -463,18 +473,19 @@ impl<'a> Run<'a> {
                         self.report.planned_through.push(*p);
                     }
                 }
-                // Unobserved cells are the planner's to enter (nav2's
-                // allow_unknown); the plant layer alone says what was seen
-                // (inflation gives unseen cells a cost too).
+                // What the robot has not seen is the planner's to enter
+                // (nav2's allow_unknown). An obstacle is seen once its cell
+                // was lethal or holds anything above the floor; floor
+                // returns alone (flying pixels at its foot) do not show it.
                 let costmap = self.nav.costmap();
                 let g = costmap.geometry();
-                let seen = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
+                let layer = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
                 for &(i, j) in &path.cells {
                     let at: [f64; 2] = g.cell_centre(i, j).into();
-                    if seen.cell_cost(self.nav.voxel_map(), g, i, j) != NO_INFORMATION
-                        && self.judge.obstacle_cells.binary_search(&g.index(i, j)).is_ok()
-                        && !self.report.obstacles_planned_through.contains(&at)
-                    {
+                    let Ok(k) = self.judge.obstacle_cells.binary_search(&g.index(i, j)) else { continue };
+                    let seen =
+                        self.judge.obstacle_lethal_seen[k] || shows_something(&layer, self.nav.voxel_map(), g, (i, j));
+                    if seen && !self.report.obstacles_planned_through.contains(&at) {
                         self.report.obstacles_planned_through.push(at);
                     }
                 }
@@ -491,10 +502,15 @@ impl<'a> Run<'a> {
         Ok(planned.outcome)
     }
 
-    /// Real obstacle cells that were lethal and are passable now.
+    /// Real obstacle cells that were lethal and are passable now: freed
+    /// when a path from the robot could reach them, walled off while none can.
     fn check_obstacles(&mut self, t: f64) {
         let costmap = self.nav.costmap();
         let g = costmap.geometry();
+        for (&index, seen) in self.judge.obstacle_cells.iter().zip(&mut self.judge.obstacle_lethal_seen) {
+            *seen |= costmap.costs()[index] == LETHAL_OBSTACLE;
+        }
+        let mut reachable = None;
         for (index, was_lethal) in &mut self.judge.inner_cells {
             let (i, j) = ((*index % g.width as usize) as u32, (*index / g.width as usize) as u32);
             let c = costmap.cost(i, j);
@@ -502,7 +518,21 @@ impl<'a> Run<'a> {
                 *was_lethal = true;
             } else if *was_lethal && c < INSCRIBED_INFLATED_OBSTACLE {
                 let at: [f64; 2] = g.cell_centre(i, j).into();
-                if !self.report.obstacles_freed.contains(&at) {
+                if self.report.obstacles_freed.contains(&at) {
+                    continue;
+                }
+                let reach: &Vec<bool> = reachable.get_or_insert_with(|| {
+                    let planner = Planner::new(self.nav.config().planner_config());
+                    planner.reachable(costmap, self.nav.fixed_structure(), (self.robot.x, self.robot.y))
+                });
+                if !reach[*index] {
+                    if !self.report.obstacles_walled_off.contains(&at) {
+                        self.report.obstacles_walled_off.push(at);
+                    }
+                    continue;
+                }
+                self.report.obstacles_walled_off.retain(|p| *p != at);
+                {
                     if self.report.obstacles_freed.is_empty() {
                         let layer = PlantLayer::new(self.nav.config().costmap.plant_layer);
                         let e = layer.explain_cell(self.nav.voxel_map(), g, i, j);
@@ -614,10 +644,7 @@ impl<'a> Run<'a> {
         let g = costmap.geometry();
         let layer = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
         let unseen = |p: &[f64; 2]| {
-            g.world_to_cell(p[0], p[1]).is_some_and(|(i, j)| {
-                let e = layer.explain_cell(self.nav.voxel_map(), g, i, j);
-                e.artificial + e.untraversable_plant + e.person + e.passable_plant == 0
-            })
+            g.world_to_cell(p[0], p[1]).is_some_and(|c| !shows_something(&layer, self.nav.voxel_map(), g, c))
         };
         self.report.stay_lethal = e
             .stay_lethal
@@ -680,6 +707,12 @@ pub fn run_file_with_sink(
 /// A plant surface the camera sees inside one of the blocking cells: what a
 /// person shown the robot's blocking report would touch. The person knows a
 /// plant from a box, so only plant parts (ground truth) are chosen.
+/// Whether cell `(i, j)`'s column holds anything above the floor.
+fn shows_something(layer: &PlantLayer, map: &VoxelMap, g: &CostmapGeometry, (i, j): (u32, u32)) -> bool {
+    let e = layer.explain_cell(map, g, i, j);
+    e.artificial + e.untraversable_plant + e.person + e.passable_plant > 0
+}
+
 fn named_plant_part(
     world: &World,
     rig: &CameraRig,

@@ -72,6 +72,9 @@ struct Outcome {
     stuck_events: usize,
     refinements: usize,
     obstacles_freed: usize,
+    /// Freed cells no path could reach (walled off by lethal cells): not failures.
+    #[serde(default)]
+    obstacles_walled_off: usize,
     obstacles_planned_through: usize,
     named_wrongly: usize,
     /// Artificial-object pixels called plant on the last touch frame, %.
@@ -101,6 +104,7 @@ fn run_one(path: &Path, threads: usize) -> Result<Outcome, Box<dyn std::error::E
         stuck_events: r.stuck_events.len(),
         refinements: r.refinements,
         obstacles_freed: r.obstacles_freed.len(),
+        obstacles_walled_off: r.obstacles_walled_off.len(),
         obstacles_planned_through: r.obstacles_planned_through.len(),
         named_wrongly: r.named_wrongly.len(),
         collateral: r.refine_checks.last().map(|c| c.obstacle_as_plant * 100.0),
@@ -137,6 +141,7 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         stuck_events: 0,
         refinements: 0,
         obstacles_freed: 0,
+        obstacles_walled_off: 0,
         obstacles_planned_through: 0,
         named_wrongly: 0,
         collateral: None,
@@ -174,6 +179,7 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     let crashed = count(&|o| o.crashed.is_some());
     let freed: usize = all.iter().map(|o| o.obstacles_freed).sum();
     let entered: usize = all.iter().map(|o| o.obstacles_planned_through).sum();
+    let walled: usize = all.iter().map(|o| o.obstacles_walled_off).sum();
     let named: usize = all.iter().map(|o| o.named_wrongly).sum();
     let mut per_blockage: Vec<f64> =
         all.iter().filter(|o| o.blockages > 0).map(|o| o.touches as f64 / o.blockages as f64).collect();
@@ -189,6 +195,7 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += &format!("| scenarios passing every check | {passed} of {n} ({:.1} %) |\n", pct(passed, n));
     s += &format!("| reachable goals reached | {reached} of {reachable} ({:.1} %) |\n", pct(reached, reachable));
     s += &format!("| real-obstacle cells freed | {freed} |\n");
+    s += &format!("| freed cells no path could reach (walled off by lethal cells; not failures) | {walled} |\n");
     s += &format!("| real-obstacle cells entered by a plan | {entered} |\n");
     s += &format!("| cells named for touching that hold a person or object | {named} |\n");
     s += &format!(
