@@ -275,18 +275,24 @@ fn where_only_a_person_was_seen_is_lethal_and_a_bad_people_mask_is_an_error() {
     let mut short = frame(&scene, 9.0);
     short.people = Some(vec![true; 3]);
     assert!(map.integrate(&short).is_err(), "a people mask of the wrong size is an error");
-    // Out of view (a frame of nothing), what only the person returned is
-    // forgotten 3 s after they were last seen: no ray could ever clear it
-    // from behind leaves.
+    // Looked at but not seen (a frame of nothing from the same pose), what
+    // only the person returned is forgotten 3 s after they were last seen:
+    // no ray could ever clear it from behind leaves. Out of view it stays:
+    // a bystander the robot turned away from is still standing there.
     let face = Point3::new(2.0, 0.0, 0.3);
     assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty());
     let mut blind = frame(&scene, 6.5);
     blind.depth = plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap();
     map.integrate(&blind).unwrap();
     assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "kept 2.5 s after");
-    blind.stamp = 7.5;
+    let mut away = blind.clone();
+    away.t_map_camera = optical_pose(Point3::new(0.0, 0.0, 0.6), std::f64::consts::PI, 0.35);
+    away.stamp = 7.5;
+    map.integrate(&away).unwrap();
+    assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "kept out of view 3.5 s after");
+    blind.stamp = 8.0;
     map.integrate(&blind).unwrap();
-    assert!(map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "forgotten 3.5 s after");
+    assert!(map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "forgotten in view 4 s after");
 }
 
 #[test]

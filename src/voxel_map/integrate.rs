@@ -123,8 +123,10 @@ pub(super) fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, mar
 const NO_RETURN_WINDOW: u32 = 2;
 
 /// What only a detected person ever returned is forgotten this long after
-/// the person was last seen there, seconds: behind leaves, no ray can clear
-/// it, and a person who is still there is seen again.
+/// the person was last seen there, seconds, once the camera looks at where
+/// they were and does not see them: behind leaves, no ray can clear it,
+/// and a person who is still there is seen again. Out of view it stays: a
+/// bystander the robot turned away from is still standing there.
 const PERSON_DECAY_S: f64 = 3.0;
 
 /// Frames with a smaller share of pixels with a return clear nothing by
@@ -167,18 +169,32 @@ fn find_missed(
 
 impl VoxelMap {
     /// Drops the voxels only a person ever returned from whose person was
-    /// last seen more than [`PERSON_DECAY_S`] before `now`; returns how many.
-    fn forget_people(&mut self, now: MapStamp) -> usize {
+    /// last seen more than [`PERSON_DECAY_S`] before `now` and that lie in
+    /// this frame's view (`k`, `t_map_camera`, within `max_range`);
+    /// returns how many.
+    fn forget_people(
+        &mut self,
+        now: MapStamp,
+        k: &crate::camera::PinholeIntrinsics,
+        t_map_camera: &nalgebra::Isometry3<f64>,
+    ) -> usize {
         let (voxels, dirty) = (&mut self.voxels, &mut self.dirty_columns);
         let before = voxels.len();
         let decay_ms = PERSON_DECAY_S * 1000.0;
+        let (s, max_range) = (self.config.voxel_size, self.config.max_range);
+        let t_camera_map = t_map_camera.inverse();
+        let in_view = |key: VoxelKey| {
+            let centre = Point3::new(f64::from(key.x) + 0.5, f64::from(key.y) + 0.5, f64::from(key.z) + 0.5) * s;
+            let p = t_camera_map * centre;
+            p.coords.norm() <= max_range && k.project(&p).is_some()
+        };
         self.person_only.retain(|&packed| {
             let key = VoxelKey::unpack(packed);
             let Some(v) = voxels.get(key) else { return false };
             if !v.only_person() {
                 return false;
             }
-            if v.person_seen().is_some_and(|t| f64::from(now.0) - f64::from(t.0) <= decay_ms) {
+            if v.person_seen().is_some_and(|t| f64::from(now.0) - f64::from(t.0) <= decay_ms) || !in_view(key) {
                 return true;
             }
             voxels.remove(key);
@@ -388,7 +404,7 @@ impl VoxelMap {
             self.dirty_columns.insert(key.column());
         }
         stats.voxels_hit = scratch.hits.len();
-        stats.voxels_removed += self.forget_people(stamp);
+        stats.voxels_removed += self.forget_people(stamp, k, &t);
         self.scratch = scratch;
         Ok(stats)
     }
