@@ -199,6 +199,12 @@ fn astar_grid<S: IntoIterator<Item = (u64, u64)>>(
     None
 }
 
+/// Whether the fixed grid (the surveyed structure, inflated) makes cell
+/// `(i, j)` impassable: such cells are never entered.
+fn fixed_blocks(fixed: Option<&Costmap2D>, i: u32, j: u32) -> bool {
+    fixed.is_some_and(|f| f.cost(i, j) >= INSCRIBED_INFLATED_OBSTACLE && f.cost(i, j) != NO_INFORMATION)
+}
+
 /// A* path checker over a costmap.
 #[derive(Debug, Clone, Default)]
 pub struct Planner {
@@ -253,9 +259,7 @@ impl Planner {
         {
             return Err(PlanError::BadConfig("the fixed grid's geometry differs from the costmap's".into()));
         }
-        let hard = |i: u32, j: u32| {
-            fixed.is_some_and(|f| f.cost(i, j) >= INSCRIBED_INFLATED_OBSTACLE && f.cost(i, j) != NO_INFORMATION)
-        };
+        let hard = |i: u32, j: u32| fixed_blocks(fixed, i, j);
         let g = *costmap.geometry();
         let cell = |which, (x, y): (f64, f64)| {
             if !(x.is_finite() && y.is_finite()) {
@@ -355,11 +359,7 @@ impl Planner {
         let g = *costmap.geometry();
         let mut seen = vec![false; g.len()];
         let Some(s) = g.world_to_cell(start.0, start.1) else { return seen };
-        let enterable = |i: u32, j: u32| {
-            let hard =
-                fixed.is_some_and(|f| f.cost(i, j) >= INSCRIBED_INFLATED_OBSTACLE && f.cost(i, j) != NO_INFORMATION);
-            !hard && self.passable_cost(costmap.cost(i, j)).is_some()
-        };
+        let enterable = |i: u32, j: u32| !fixed_blocks(fixed, i, j) && self.passable_cost(costmap.cost(i, j)).is_some();
         seen[g.index(s.0, s.1)] = true;
         let mut stack = vec![s];
         while let Some((i, j)) = stack.pop() {

@@ -532,18 +532,16 @@ impl<'a> Run<'a> {
                     continue;
                 }
                 self.report.obstacles_walled_off.retain(|p| *p != at);
-                {
-                    if self.report.obstacles_freed.is_empty() {
-                        let layer = PlantLayer::new(self.nav.config().costmap.plant_layer);
-                        let e = layer.explain_cell(self.nav.voxel_map(), g, i, j);
-                        self.report.first_freed_evidence = Some(format!(
-                            "cost {c} at {:.1} s: {} passable plant, {} untraversable plant, {} artificial, {} person, \
-                             {} floor, {} floor-object voxels in its column",
-                            t, e.passable_plant, e.untraversable_plant, e.artificial, e.person, e.free, e.floor_object
-                        ));
-                    }
-                    self.report.obstacles_freed.push(at);
+                if self.report.obstacles_freed.is_empty() {
+                    let layer = PlantLayer::new(self.nav.config().costmap.plant_layer);
+                    let e = layer.explain_cell(self.nav.voxel_map(), g, i, j);
+                    self.report.first_freed_evidence = Some(format!(
+                        "cost {c} at {:.1} s: {} passable plant, {} untraversable plant, {} artificial, {} person, \
+                         {} floor, {} floor-object voxels in its column",
+                        t, e.passable_plant, e.untraversable_plant, e.artificial, e.person, e.free, e.floor_object
+                    ));
                 }
+                self.report.obstacles_freed.push(at);
             }
         }
         for (p, seen) in self.scenario.spec.expect.stay_lethal.iter().zip(&mut self.judge.stay_lethal_seen) {
@@ -704,15 +702,15 @@ pub fn run_file_with_sink(
     Ok((scenario, report))
 }
 
-/// A plant surface the camera sees inside one of the blocking cells: what a
-/// person shown the robot's blocking report would touch. The person knows a
-/// plant from a box, so only plant parts (ground truth) are chosen.
 /// Whether cell `(i, j)`'s column holds anything above the floor.
 fn shows_something(layer: &PlantLayer, map: &VoxelMap, g: &CostmapGeometry, (i, j): (u32, u32)) -> bool {
     let e = layer.explain_cell(map, g, i, j);
     e.artificial + e.untraversable_plant + e.person + e.passable_plant > 0
 }
 
+/// A plant surface the camera sees inside one of the blocking cells: what a
+/// person shown the robot's blocking report would touch. The person knows a
+/// plant from a box, so only plant parts (ground truth) are chosen.
 fn named_plant_part(
     world: &World,
     rig: &CameraRig,

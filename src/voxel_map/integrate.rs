@@ -184,8 +184,7 @@ impl VoxelMap {
         let (s, max_range) = (self.config.voxel_size, self.config.max_range);
         let t_camera_map = t_map_camera.inverse();
         let in_view = |key: VoxelKey| {
-            let centre = Point3::new(f64::from(key.x) + 0.5, f64::from(key.y) + 0.5, f64::from(key.z) + 0.5) * s;
-            let p = t_camera_map * centre;
+            let p = t_camera_map * key.centre(s);
             p.coords.norm() <= max_range && k.project(&p).is_some()
         };
         self.person_only.retain(|&packed| {

@@ -29,6 +29,12 @@ impl VoxelKey {
         [self.x, self.y, self.z].iter().all(|&v| (-KEY_LIMIT..KEY_LIMIT).contains(&v))
     }
 
+    /// The centre of this key's voxel for voxels of edge `voxel_size`, map frame.
+    pub fn centre(&self, voxel_size: f64) -> nalgebra::Point3<f64> {
+        let c = |v: i32| (f64::from(v) + 0.5) * voxel_size;
+        nalgebra::Point3::new(c(self.x), c(self.y), c(self.z))
+    }
+
     /// The key's column (x, y) in the 2D projection.
     pub fn column(&self) -> (i32, i32) {
         (self.x, self.y)

@@ -282,8 +282,7 @@ impl VoxelMap {
 
     /// Centre of a voxel, map frame.
     pub fn centre_of(&self, key: VoxelKey) -> Point3<f64> {
-        let s = self.config.voxel_size;
-        Point3::new((f64::from(key.x) + 0.5) * s, (f64::from(key.y) + 0.5) * s, (f64::from(key.z) + 0.5) * s)
+        key.centre(self.config.voxel_size)
     }
 
     /// Axis-aligned box of a voxel, map frame.
