@@ -19,6 +19,10 @@ from PIL import Image
 STRIDE = 4
 NONE = 255
 NUM_CLASSES = 3
+# The shipped model's training set (mostly the common variety, flowering
+# left out) and its held-out set (all varieties equally often).
+TRAIN_SET = dict(count=1000, seed=1, varieties="0.88,0.06,0.0,0.06")
+HELDOUT_SET = dict(count=80, seed=2, varieties="0.25,0.25,0.25,0.25")
 
 
 def export(out, count, seed, varieties, repo):

@@ -38,8 +38,7 @@ from model import count_params, forward, init_params, normalised_head  # noqa: E
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(REPO, "training", "data")
-TRAIN_SET = dict(count=1000, seed=1, varieties="0.88,0.06,0.0,0.06")
-HELDOUT_SET = dict(count=80, seed=2, varieties="0.25,0.25,0.25,0.25")
+TRAIN_SET, HELDOUT_SET = data.TRAIN_SET, data.HELDOUT_SET
 
 
 def parse_args():
