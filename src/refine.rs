@@ -36,7 +36,7 @@ use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, cosine};
 use crate::imprint::{ImprintError, ImprintMethod, ImprintPair, imprint};
 use crate::keyframes::{Keyframe, KeyframeCache};
 use crate::scene_model::FeatureMap;
-use crate::touch::{TouchConfig, coverage, mask_of_voxels};
+use crate::touch::{EarlierView, TouchConfig, coverage, mask_of_voxels, without_foreground};
 use crate::voxel_map::{VoxelKey, VoxelMap, VoxelMapError};
 
 /// Which pixels of the interaction mask train the new row.
@@ -323,6 +323,9 @@ pub struct Refiner {
     /// With `train_before_touch`: the cached frames from before the first
     /// hand since the last refinement came, oldest first.
     before: Vec<Keyframe>,
+    /// When the touching hand was first seen: frames from before it show
+    /// the touched surface without the hand ([`without_foreground`]).
+    hand_since: Option<f64>,
     /// Where each imprinted row may speak.
     anchors: RowAnchors,
 }
@@ -423,6 +426,7 @@ impl Refiner {
             touches: Vec::new(),
             touched: HashSet::new(),
             before: Vec::new(),
+            hand_since: None,
         })
     }
 
@@ -492,6 +496,26 @@ impl Refiner {
             self.touched.insert(key);
         }
         let mask = mask_of_voxels(map, &self.touched, &k.depth, &k.intrinsics, &k.t_map_camera);
+        // The touched voxels hold the hand on the plant too: keep only what
+        // the views from before the hand came saw there already.
+        let before: Vec<&Keyframe> = match self.hand_since {
+            Some(since) => {
+                let mut v: Vec<&Keyframe> =
+                    self.cache.frames().rev().filter(|f| f.stamp < since).take(self.config.frames).collect();
+                if let Some(p) =
+                    self.cache.pinned().filter(|p| p.stamp < since && !v.iter().any(|f| std::ptr::eq(*f, *p)))
+                {
+                    v.push(p);
+                }
+                v
+            }
+            None => Vec::new(),
+        };
+        let views: Vec<EarlierView<'_>> = before
+            .iter()
+            .map(|f| EarlierView { depth: &f.depth, intrinsics: &f.intrinsics, t_map_camera: &f.t_map_camera })
+            .collect();
+        let mask = without_foreground(&mask, &k.depth, &k.intrinsics, &k.t_map_camera, &views, &self.config.touch);
         let mask_pixels = mask.iter().filter(|m| **m).count();
         if mask_pixels > 0 {
             self.touches.push(TouchFrame { keyframe: k.clone(), mask });
@@ -513,6 +537,7 @@ impl Refiner {
     /// `train_before_touch`, keeps the latest `frames` cached frames from
     /// before then for training (once per refinement).
     pub fn hand_arrived(&mut self, since: f64) {
+        self.hand_since = Some(since);
         if self.config.train_before_touch && self.before.is_empty() {
             let mut before: Vec<Keyframe> =
                 self.cache.frames().rev().filter(|k| k.stamp < since).take(self.config.frames).cloned().collect();
@@ -523,6 +548,7 @@ impl Refiner {
 
     /// Forgets the touch frames and touched voxels collected so far.
     pub fn forget_touches(&mut self) {
+        self.hand_since = None;
         self.touches.clear();
         self.touched.clear();
         self.before.clear();

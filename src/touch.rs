@@ -26,11 +26,29 @@ pub struct TouchConfig {
     /// at the keypoint is the hand's own surface, and what it touches lies
     /// behind it ([`HandReach`] is that segment).
     pub hand_depth: f64,
+    /// How far in front of the surface a view from before the hand came
+    /// saw there a return must lie to count as the hand or arm
+    /// ([`without_foreground`]), metres: the default is three times the
+    /// depth noise at 2 m, well under a hand's thickness.
+    pub foreground_margin: f64,
+    /// Pixels around the hand and arm that leave the training mask too:
+    /// colour is registered to depth only to a few pixels, so the hand's
+    /// colour lands on depth pixels of the leaf beside it. Set it to the
+    /// camera's registration error (the simulator's is 2 px; 3 is a
+    /// bound for the usual RGB-D cameras).
+    pub foreground_dilate_px: u32,
 }
 
 impl Default for TouchConfig {
     fn default() -> Self {
-        Self { radius: 0.05, window: 3, min_confidence: 0.5, hand_depth: 0.09 }
+        Self {
+            radius: 0.05,
+            window: 3,
+            min_confidence: 0.5,
+            hand_depth: 0.09,
+            foreground_margin: 0.02,
+            foreground_dilate_px: 3,
+        }
     }
 }
 
@@ -42,6 +60,12 @@ impl TouchConfig {
         }
         if !(self.hand_depth.is_finite() && (0.0..=0.5).contains(&self.hand_depth)) {
             return Err(format!("touch hand_depth {} must lie in [0, 0.5] m", self.hand_depth));
+        }
+        if !(self.foreground_margin.is_finite() && (0.0..=0.5).contains(&self.foreground_margin)) {
+            return Err(format!("touch foreground_margin {} must lie in [0, 0.5] m", self.foreground_margin));
+        }
+        if self.foreground_dilate_px > 50 {
+            return Err(format!("touch foreground_dilate_px {} must be at most 50", self.foreground_dilate_px));
         }
         if !(0.0..=1.0).contains(&self.min_confidence) {
             return Err(format!("min_confidence {} must lie in [0, 1]", self.min_confidence));
@@ -225,6 +249,74 @@ pub fn interaction_mask(
     mask_where(map, depth, k, t_map_camera, |key| map.get(key).is_some_and(|v| v.interacted()))
 }
 
+/// A view from before the hand came: what it saw at each pixel.
+#[derive(Debug, Clone, Copy)]
+pub struct EarlierView<'a> {
+    /// Its depth.
+    pub depth: &'a DepthImage,
+    /// Its intrinsics.
+    pub intrinsics: &'a PinholeIntrinsics,
+    /// Its camera pose.
+    pub t_map_camera: &'a Isometry3<f64>,
+}
+
+impl EarlierView<'_> {
+    /// Whether the map point `p` lies more than `margin` in front of the
+    /// surface this view saw along the same ray: the view saw through
+    /// where `p` is now, so what returned from `p` came since.
+    fn saw_through(&self, p: &Point3<f64>, margin: f64) -> bool {
+        let p_c = self.t_map_camera.inverse() * p;
+        let Some((u, v)) = self.intrinsics.project(&p_c) else { return false };
+        self.depth.get(u as u32, v as u32).is_some_and(|z| p_c.z < z - margin)
+    }
+}
+
+/// `mask` (per pixel of `depth`) without what came in front of the
+/// surfaces `earlier` views saw: a return more than
+/// `config.foreground_margin` in front of what some earlier view saw along
+/// its ray is new (the toucher's hand and arm), and so are the pixels
+/// within `config.foreground_dilate_px` of one. Only pixels near the mask
+/// are tested. The touched voxels hold the plant's surface and the hand
+/// on it; this keeps the plant. Views may come from other poses.
+pub fn without_foreground(
+    mask: &[bool],
+    depth: &DepthImage,
+    k: &PinholeIntrinsics,
+    t_map_camera: &Isometry3<f64>,
+    earlier: &[EarlierView<'_>],
+    config: &TouchConfig,
+) -> Vec<bool> {
+    let (w, h) = (depth.width(), depth.height());
+    if earlier.is_empty() || mask.len() != (w * h) as usize {
+        return mask.to_vec();
+    }
+    // Per pixel: not tested yet, or whether it is new.
+    let mut new: Vec<Option<bool>> = vec![None; mask.len()];
+    let mut is_new = |col: u32, row: u32| -> bool {
+        let i = (row * w + col) as usize;
+        *new[i].get_or_insert_with(|| {
+            depth.get(col, row).is_some_and(|z| {
+                let p = t_map_camera * k.back_project_pixel(col, row, z);
+                earlier.iter().any(|e| e.saw_through(&p, config.foreground_margin))
+            })
+        })
+    };
+    let r = config.foreground_dilate_px;
+    let mut out = mask.to_vec();
+    for row in 0..h {
+        for col in 0..w {
+            let i = (row * w + col) as usize;
+            if !mask[i] {
+                continue;
+            }
+            let mut near = (row.saturating_sub(r)..=(row + r).min(h - 1))
+                .flat_map(|y| (col.saturating_sub(r)..=(col + r).min(w - 1)).map(move |x| (x, y)));
+            out[i] = !near.any(|(x, y)| is_new(x, y));
+        }
+    }
+    out
+}
+
 /// The share of each `stride × stride` block that `mask` covers: the mask
 /// brought to feature resolution by area.
 pub fn coverage(mask: &[bool], width: u32, height: u32, stride: u32) -> Vec<f32> {
@@ -274,6 +366,72 @@ mod tests {
         assert!(lift_keypoint(&HandKeypoint { u: 10.0, v: 10.0, confidence: 0.1 }, &d, &k, &t, &c).is_none());
         assert!(lift_keypoint(&HandKeypoint { u: -1.0, v: 10.0, confidence: 0.9 }, &d, &k, &t, &c).is_none());
         assert!(lift_keypoint(&HandKeypoint { u: f64::NAN, v: 1.0, confidence: 0.9 }, &d, &k, &t, &c).is_none());
+    }
+
+    /// A leaf (a wall of depth 1 m) and, in the touch frame, a hand 5 cm
+    /// in front of it over columns 30..35, rows 20..25; the mask covers
+    /// columns 20..45, rows 15..35.
+    fn hand_on_leaf(hand_z: f32) -> (DepthImage, Vec<bool>) {
+        let mut data = vec![1.0f32; 64 * 48];
+        let mut mask = vec![false; 64 * 48];
+        for row in 0..48 {
+            for col in 0..64 {
+                let i = row * 64 + col;
+                if (30..35).contains(&col) && (20..25).contains(&row) {
+                    data[i] = hand_z;
+                }
+                mask[i] = (20..45).contains(&col) && (15..35).contains(&row);
+            }
+        }
+        (DepthImage::new(64, 48, data).unwrap(), mask)
+    }
+
+    #[test]
+    fn the_hand_and_a_ring_of_registration_leave_the_mask_and_the_leaf_stays() {
+        let (before, k, t) = flat(1.0);
+        let (touch, mask) = hand_on_leaf(0.95);
+        let c = TouchConfig::default();
+        let earlier = [EarlierView { depth: &before, intrinsics: &k, t_map_camera: &t }];
+        let out = without_foreground(&mask, &touch, &k, &t, &earlier, &c);
+        for row in 0..48u32 {
+            for col in 0..64u32 {
+                let i = (row * 64 + col) as usize;
+                // The hand's pixels and 3 px around them.
+                let near_hand = (27..38).contains(&col) && (17..28).contains(&row);
+                assert_eq!(out[i], mask[i] && !near_hand, "pixel ({col}, {row})");
+            }
+        }
+        assert_eq!(out.iter().filter(|m| **m).count(), 25 * 20 - 11 * 11);
+
+        // Seen from 20 cm to the side before, the same.
+        let beside = t * Isometry3::translation(0.2, 0.0, 0.0);
+        let earlier = [EarlierView { depth: &before, intrinsics: &k, t_map_camera: &beside }];
+        assert_eq!(without_foreground(&mask, &touch, &k, &t, &earlier, &c), out);
+
+        // Without dilation only the hand goes.
+        let tight = TouchConfig { foreground_dilate_px: 0, ..c };
+        let earlier = [EarlierView { depth: &before, intrinsics: &k, t_map_camera: &t }];
+        let n = without_foreground(&mask, &touch, &k, &t, &earlier, &tight).iter().filter(|m| **m).count();
+        assert_eq!(n, 25 * 20 - 5 * 5);
+    }
+
+    #[test]
+    fn without_evidence_of_a_newcomer_the_mask_is_kept() {
+        let (before, k, t) = flat(1.0);
+        let c = TouchConfig::default();
+        let earlier = [EarlierView { depth: &before, intrinsics: &k, t_map_camera: &t }];
+        // 1 cm in front: depth noise on the leaf, within the margin.
+        let (touch, mask) = hand_on_leaf(0.99);
+        assert_eq!(without_foreground(&mask, &touch, &k, &t, &earlier, &c), mask);
+        // No view from before, or one without depth there: nothing to compare with.
+        let (touch, mask) = hand_on_leaf(0.95);
+        assert_eq!(without_foreground(&mask, &touch, &k, &t, &[], &c), mask);
+        let (blind, _, _) = flat(0.0);
+        let earlier = [EarlierView { depth: &blind, intrinsics: &k, t_map_camera: &t }];
+        assert_eq!(without_foreground(&mask, &touch, &k, &t, &earlier, &c), mask);
+        // A bad margin is named.
+        let e = TouchConfig { foreground_margin: f64::NAN, ..c }.validate().unwrap_err();
+        assert!(e.contains("foreground_margin"), "{e}");
     }
 
     #[test]

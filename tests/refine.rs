@@ -20,6 +20,7 @@ fn base_head() -> CosineHead {
     toy_head()
 }
 
+#[derive(Clone)]
 struct Scene {
     k: PinholeIntrinsics,
     scene: SyntheticScene,
@@ -289,4 +290,45 @@ fn a_row_speaks_only_near_its_touch_and_a_reloaded_row_nowhere() {
     assert_eq!(near_far_box(&mut map), [Some(50), Some(50), L]);
     let e = Refiner::new(base_head(), RefineConfig { anchor_radius: f64::NAN, ..Default::default() }).unwrap_err();
     assert!(e.to_string().contains("anchor_radius"), "{e}");
+}
+
+#[test]
+fn the_hand_on_the_plant_stays_out_of_the_interaction_mask() {
+    // The plant's face lies 3 cm into its voxels, and a hand (8 cm across, 2 cm
+    // thick, "artificial") rests on it: the touched voxels hold both.
+    let k = PinholeIntrinsics::from_fov(1.5, 160, 120).unwrap();
+    let plant = LabelledBox::new([2.03, -0.6, 0.0], [2.4, 0.1, 0.8], SemanticClass::Plant, 0.2);
+    let hand_box = LabelledBox::new([2.005, -0.29, 0.36], [2.025, -0.21, 0.44], SemanticClass::ArtificialObject, 0.0);
+    let before = Scene { k, scene: SyntheticScene::ground_only().with_box(plant), plant };
+    let during = Scene { k, scene: before.scene.clone().with_box(hand_box), plant };
+    let hand_depth: Vec<f32> = keyframe(&during, 10.0).depth.data().to_vec();
+    let plant_depth: Vec<f32> = keyframe(&before, 10.0).depth.data().to_vec();
+    let on_hand: Vec<bool> = hand_depth.iter().zip(&plant_depth).map(|(h, p)| (p - h).abs() > 0.01).collect();
+    assert!(on_hand.iter().filter(|h| **h).count() > 2, "the hand is in view");
+    // Synthetic colour is registered to depth exactly: no ring around the hand.
+    let exact =
+        |c: RefineConfig| RefineConfig { touch: TouchConfig { foreground_dilate_px: 0, ..Default::default() }, ..c };
+
+    let refine_with = |hand_seen_at: Option<f64>, config: RefineConfig| {
+        let (mut refiner, mut map, _) = run_in(before.clone(), base_head(), exact(config));
+        if let Some(t) = hand_seen_at {
+            refiner.hand_arrived(t);
+        }
+        touch_the_plant(&mut refiner, &mut map, &during);
+        refiner.refine(&mut map)
+    };
+    let hand_in = |m: &[f32]| m.iter().zip(&on_hand).filter(|(m, h)| **m > 0.0 && **h).count();
+    // Without a view from before the hand came, the mask holds the hand,
+    // so much of it that the touch looks like an object and is refused.
+    let e = refine_with(None, RefineConfig::default()).unwrap_err();
+    assert!(matches!(e, plantnav::refine::RefineError::LooksLikeObject { .. }), "{e}");
+    let kept = refine_with(None, RefineConfig { max_object_share: 1.0, ..Default::default() }).unwrap();
+    assert!(hand_in(&kept.interaction_mask.2) > 2, "{} hand pixels", hand_in(&kept.interaction_mask.2));
+    // With the views of stamps 0..2 (before the hand came at 10): none of
+    // the hand, the plant around it stays, and the plant is imprinted.
+    let cleaned = refine_with(Some(10.0), RefineConfig::default()).unwrap();
+    let m = &cleaned.interaction_mask.2;
+    assert_eq!(hand_in(m), 0);
+    assert!(m.iter().filter(|m| **m > 0.0).count() > 0, "the plant around the hand stays");
+    assert!(cleaned.row.is_some(), "{}", cleaned.guard);
 }

@@ -213,8 +213,9 @@ fn collateral(out: &mut String, r: &EvalResults, main: &ModelResult) -> Result<(
     };
     writeln!(
         out,
-        "\nWI-RAP against Before, in points. Noisy masks: {}. Clean masks: {}. The masks' spill (the \
-         hand and arm of whoever touches) is what a row carries onto people.\n",
+        "\nWI-RAP against Before, in points. Noisy masks: {}. Clean masks: {}. The hand and arm of \
+         whoever touches are kept out of the noisy masks (`touch::without_foreground`); what they \
+         would carry onto people is the README's figure from before that.\n",
         against(&c.noisy[1]),
         against(&c.clean[1])
     )
@@ -354,8 +355,10 @@ fn document(r: &EvalResults, plot: Option<&str>) -> Result<String, std::fmt::Err
         out,
         "- {} support pairs, one touch each: the robot fuses {} noisy frames (depth σ {} m at 1 m, colour–depth \
          registration offset up to {} px, pose jitter σ {} m / {}°, keypoint σ {} px), lifts the hand, marks the \
-         voxels within {} m and ORs the frames' interaction masks. Noisy masks: {:.0} pixels on average, {:.1} % \
-         of them plant (the rest is the hand, the ground and what stands behind). Clean masks (the same, \
+         voxels within {} m and ORs the frames' interaction masks, each without what stands in front of the \
+         surfaces a view from before the person came saw (the hand and arm, and the pixels within the \
+         registration error of them: `touch::without_foreground`). Noisy masks: {:.0} pixels on average, {:.1} % \
+         of them plant (the rest is the ground, what stands behind and the hand's fringe). Clean masks (the same, \
          ground-truth plant only): {:.0} pixels.",
         s.support_pairs,
         s.touch_frames,

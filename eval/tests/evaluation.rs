@@ -61,8 +61,10 @@ fn the_reduced_evaluation_runs_end_to_end() {
             assert!((0.0..=1.0).contains(&shares[part]), "{part}: {shares:?}");
         }
     }
-    // The noisy masks spill; the clean ones do not.
-    assert!(r.masks.noisy_plant_share < 0.95 && r.masks.clean_pixels > 0.0, "{:?}", r.masks);
+    // The noisy masks are mostly plant (the hand and arm leave them,
+    // `touch::without_foreground`); the clean ones are their plant part.
+    let m = &r.masks;
+    assert!(m.noisy_plant_share >= 0.8 && m.clean_pixels > 0.0 && m.clean_pixels <= m.noisy_pixels, "{m:?}");
 
     let md = r.md.as_ref().expect("MD ran");
     for run in [&md.noisy, &md.clean] {

@@ -27,7 +27,7 @@ use crate::render::{CameraRig, Lighting, Renderer, SensorNoise};
 use crate::world::{GroundKind, ObjectSpec, RowSpec, World, WorldSpec, person_shapes};
 use plantnav::camera::{DepthImage, PinholeIntrinsics, optical_pose};
 use plantnav::frame::{Frame, SemanticClass, SemanticImage};
-use plantnav::touch::{HandKeypoint, TouchConfig, interaction_mask, mark_touch};
+use plantnav::touch::{EarlierView, HandKeypoint, TouchConfig, interaction_mask, mark_touch, without_foreground};
 use plantnav::voxel_map::{VoxelMap, VoxelMapConfig};
 
 /// How the evaluation set is made.
@@ -413,11 +413,28 @@ impl EvalSetConfig {
         }
         let touch_err = |e: &dyn std::fmt::Display| invalid("touch", e.to_string());
         let mut map = fused(&sensed, &k)?;
+        // The view before the person came, as the refiner keeps it: what
+        // stands in front of it in the touch frames is the hand and arm.
+        // Its own generator, so the touch frames' noise is what it was.
+        let mut bg_rng = ChaCha8Rng::seed_from_u64(renderer.seed ^ 0xB6_0D);
+        let before = renderer.render(world, rig, self.touch_frames as u64);
+        let before_pose = rig.t_map_camera
+            * Isometry3::from_parts(
+                Translation3::new(pos.sample(&mut bg_rng), pos.sample(&mut bg_rng), pos.sample(&mut bg_rng)),
+                UnitQuaternion::from_euler_angles(
+                    ang.sample(&mut bg_rng),
+                    ang.sample(&mut bg_rng),
+                    ang.sample(&mut bg_rng),
+                ),
+            );
+        let earlier = [EarlierView { depth: &before.depth, intrinsics: &k, t_map_camera: &before_pose }];
         let mut noisy = vec![false; (w * h) as usize];
         for (depth, pose) in &sensed {
             let key = HandKeypoint { u: hu + kp.sample(rng), v: hv + kp.sample(rng), confidence: 0.9 };
             mark_touch(&mut map, &key, depth, &k, pose, &self.touch).map_err(|e| touch_err(&e))?;
-            for (n, m) in noisy.iter_mut().zip(interaction_mask(&map, depth, &k, pose)) {
+            let mask =
+                without_foreground(&interaction_mask(&map, depth, &k, pose), depth, &k, pose, &earlier, &self.touch);
+            for (n, m) in noisy.iter_mut().zip(mask) {
                 *n |= m;
             }
         }

@@ -90,11 +90,19 @@ fn real_obstacles_stay_lethal_in_every_scenario_with_the_network() {
 #[test]
 fn suite_touches_that_show_nothing_imprint_nothing() {
     // Scenarios of the suite written from the claims alone (never tuned):
-    // touches in the air, on a pipe and on a row's pot give no row, and
-    // every expectation of those files holds. The whole suite, with its
-    // table, is `cargo run --release -p plantnav-ort --example suite`.
+    // touches in the air, on a pipe, on a row's pot, only on a crate and
+    // on a bystander give no row (the last two since the hand and arm are
+    // kept out of the masks), and every expectation of those files holds.
+    // The whole suite, with its table, is `cargo run --release -p
+    // plantnav-ort --example suite`.
     let suite = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim_scenarios/suite");
-    for name in ["air_touches_only.toml", "touch_on_pipe.toml", "touch_on_row_pot.toml"] {
+    for name in [
+        "air_touches_only.toml",
+        "touch_on_pipe.toml",
+        "touch_on_row_pot.toml",
+        "touch_crate_only.toml",
+        "touch_on_bystander.toml",
+    ] {
         let s = Scenario::load(&suite.join(name)).unwrap();
         let r = run(&s);
         assert_eq!(r.refinements, 0, "{name}: a touch that shows no plant imprinted a row");
