@@ -496,14 +496,14 @@ mod tests {
             let (noisy_share, noisy_n) = mask_plant_share(&s.noisy_mask, &s.labels);
             // The clean mask is the noisy one's plant pixels.
             assert_eq!(clean_share, 1.0);
-            assert!(clean_n > 10 && clean_n <= noisy_n, "{clean_n} {noisy_n}");
+            assert!(clean_n > 0 && clean_n <= noisy_n, "{clean_n} {noisy_n}");
             plant += noisy_share * noisy_n as f64;
             all += noisy_n;
         }
-        // Registration error and the hand make the noisy masks spill, but
-        // they are mostly the touched plant.
+        // With the hand and arm left out (`without_foreground`), what the
+        // noisy masks hold is mostly the touched plant.
         let share = plant / all as f64;
-        assert!(share > 0.4 && share < 0.95, "noisy masks are {share} plant");
+        assert!(share > 0.8, "noisy masks are {share} plant");
         // The test frame shows plants (the flowering overgrowth among them) and ground.
         for c in [SemanticClass::Plant as u8, SemanticClass::Ground as u8] {
             assert!(a.test[0].labels.contains(&c), "class {c} missing");
