@@ -497,20 +497,15 @@ impl Refiner {
         }
         let mask = mask_of_voxels(map, &self.touched, &k.depth, &k.intrinsics, &k.t_map_camera);
         // The touched voxels hold the hand on the plant too: keep only what
-        // the views from before the hand came saw there already.
-        let before: Vec<&Keyframe> = match self.hand_since {
-            Some(since) => {
-                let mut v: Vec<&Keyframe> =
-                    self.cache.frames().rev().filter(|f| f.stamp < since).take(self.config.frames).collect();
-                if let Some(p) =
-                    self.cache.pinned().filter(|p| p.stamp < since && !v.iter().any(|f| std::ptr::eq(*f, *p)))
-                {
-                    v.push(p);
-                }
-                v
-            }
-            None => Vec::new(),
-        };
+        // the views from before the hand came (the latest few, and the
+        // pinned stuck view once) saw there already.
+        let mut before: Vec<&Keyframe> =
+            self.hand_since.map_or(Vec::new(), |since| self.latest_before(since).collect());
+        if let Some(p) = self.cache.pinned().filter(|p| self.hand_since.is_some_and(|s| p.stamp < s))
+            && !before.iter().any(|f| std::ptr::eq(*f, p))
+        {
+            before.push(p);
+        }
         let views: Vec<EarlierView<'_>> = before
             .iter()
             .map(|f| EarlierView { depth: &f.depth, intrinsics: &f.intrinsics, t_map_camera: &f.t_map_camera })
@@ -539,11 +534,16 @@ impl Refiner {
     pub fn hand_arrived(&mut self, since: f64) {
         self.hand_since = Some(since);
         if self.config.train_before_touch && self.before.is_empty() {
-            let mut before: Vec<Keyframe> =
-                self.cache.frames().rev().filter(|k| k.stamp < since).take(self.config.frames).cloned().collect();
+            let mut before: Vec<Keyframe> = self.latest_before(since).cloned().collect();
             before.reverse();
             self.before = before;
         }
+    }
+
+    /// The latest `frames` cached frames from before `since`, newest first:
+    /// views without the hand that came then.
+    fn latest_before(&self, since: f64) -> impl Iterator<Item = &Keyframe> {
+        self.cache.frames().rev().filter(move |k| k.stamp < since).take(self.config.frames)
     }
 
     /// Forgets the touch frames and touched voxels collected so far.

@@ -402,13 +402,16 @@ impl EvalSetConfig {
 
         let mut frames = Vec::new();
         let mut sensed = Vec::new();
-        for f in 0..self.touch_frames as u64 {
-            let frame = renderer.render(&scene, rig, f);
-            let jitter = Isometry3::from_parts(
+        // The pose error of one sensed frame (translation, then angles).
+        let jitter = |rng: &mut ChaCha8Rng| {
+            Isometry3::from_parts(
                 Translation3::new(pos.sample(rng), pos.sample(rng), pos.sample(rng)),
                 UnitQuaternion::from_euler_angles(ang.sample(rng), ang.sample(rng), ang.sample(rng)),
-            );
-            sensed.push((frame.depth.clone(), rig.t_map_camera * jitter));
+            )
+        };
+        for f in 0..self.touch_frames as u64 {
+            let frame = renderer.render(&scene, rig, f);
+            sensed.push((frame.depth.clone(), rig.t_map_camera * jitter(rng)));
             frames.push(frame);
         }
         let touch_err = |e: &dyn std::fmt::Display| invalid("touch", e.to_string());
@@ -418,15 +421,7 @@ impl EvalSetConfig {
         // Its own generator, so the touch frames' noise is what it was.
         let mut bg_rng = ChaCha8Rng::seed_from_u64(renderer.seed ^ 0xB6_0D);
         let before = renderer.render(world, rig, self.touch_frames as u64);
-        let before_pose = rig.t_map_camera
-            * Isometry3::from_parts(
-                Translation3::new(pos.sample(&mut bg_rng), pos.sample(&mut bg_rng), pos.sample(&mut bg_rng)),
-                UnitQuaternion::from_euler_angles(
-                    ang.sample(&mut bg_rng),
-                    ang.sample(&mut bg_rng),
-                    ang.sample(&mut bg_rng),
-                ),
-            );
+        let before_pose = rig.t_map_camera * jitter(&mut bg_rng);
         let earlier = [EarlierView { depth: &before.depth, intrinsics: &k, t_map_camera: &before_pose }];
         let mut noisy = vec![false; (w * h) as usize];
         for (depth, pose) in &sensed {
