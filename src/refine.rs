@@ -77,8 +77,15 @@ pub struct RefineConfig {
     pub frames: usize,
     /// Which reading of the training mask.
     pub mask_mode: MaskMode,
-    /// Keyframes cached for replay and for the guard.
+    /// Keyframes cached for replay and for the guard: the latest ones.
     pub keyframes: usize,
+    /// Older keyframes kept for replay and the guard, each from another
+    /// pose (see [`crate::keyframes`]): what the robot saw on its way to a
+    /// blockage, behind the leaves it now faces. 0 (default) keeps none:
+    /// measured, the views relabel far more of a blockage after a touch,
+    /// and as much more of whatever a row wrongly claims (a bystander in
+    /// the campaign; README, "Views from the way in").
+    pub replay_views: usize,
     /// Lifting and marking touches.
     pub touch: TouchConfig,
     /// The safety guard.
@@ -124,6 +131,7 @@ impl Default for RefineConfig {
             frames: 5,
             mask_mode: MaskMode::FalseNegatives,
             keyframes: 10,
+            replay_views: 0,
             touch: TouchConfig::default(),
             guard: GuardConfig::default(),
             touched_traversability: 0.9,
@@ -139,8 +147,11 @@ impl Default for RefineConfig {
 /// The most touch frames per imprint.
 pub const MAX_FRAMES: usize = 100;
 
-/// The most cached keyframes (each about 1 MB at 320x240, as many again pinned).
+/// The most cached keyframes (each about 1 MB at 320x240, one more pinned).
 pub const MAX_KEYFRAMES: usize = 1000;
+
+/// The most views from other poses kept for replay (each about 1 MB at 320x240).
+pub const MAX_REPLAY_VIEWS: usize = 100;
 
 impl RefineConfig {
     /// Checks the values.
@@ -151,6 +162,12 @@ impl RefineConfig {
             return Err(RefineError::Config(format!(
                 "frames = {} must be in 1..={MAX_FRAMES} and keyframes = {} in 1..={MAX_KEYFRAMES}",
                 self.frames, self.keyframes
+            )));
+        }
+        if self.replay_views > MAX_REPLAY_VIEWS {
+            return Err(RefineError::Config(format!(
+                "replay_views = {} must be at most {MAX_REPLAY_VIEWS}",
+                self.replay_views
             )));
         }
         if !(0.0..=1.0).contains(&self.touched_traversability) {
@@ -422,7 +439,7 @@ impl Refiner {
             config,
             anchors: RowAnchors::new(config.anchor_radius),
             head,
-            cache: KeyframeCache::new(config.keyframes),
+            cache: KeyframeCache::with_views(config.keyframes, config.replay_views),
             touches: Vec::new(),
             touched: HashSet::new(),
             before: Vec::new(),

@@ -20,6 +20,7 @@ proptest! {
         poses in prop::collection::vec((-0.3f64..1.5, -0.4f64..0.4, 0.3f64..1.0, -0.6f64..0.6, 0.0f64..0.6), 2..6),
         obstacle in (0.8f64..3.0, -0.5f64..0.5),
         max_ray_length in 1.5f64..5.0,
+        clearing_core in prop_oneof![Just(1.0), Just(0.5), 0.2f64..=1.0],
     ) {
         let k = PinholeIntrinsics::from_fov(1.4, 96, 72).unwrap();
         let mut projective = map(ClearingMethod::Projective);
@@ -27,6 +28,7 @@ proptest! {
         for m in [&mut projective, &mut walk] {
             let mut cfg = *m.config();
             cfg.max_ray_length = max_ray_length;
+            cfg.clearing_core = clearing_core;
             *m = VoxelMap::new(cfg).unwrap();
         }
         let mut scene = aisle_scene();

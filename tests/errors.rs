@@ -106,6 +106,10 @@ fn bad_map_and_layer_settings() {
     assert!(e.to_string().contains("passable_cost"), "{e}");
     let e = PlantLayer::try_new(PlantLayerConfig { robot_height: 0.0, ..Default::default() }).err().unwrap();
     assert!(e.to_string().contains("robot_height"), "{e}");
+    for core in [0.0, 1.5, f64::NAN] {
+        let e = VoxelMap::new(VoxelMapConfig { clearing_core: core, ..Default::default() }).unwrap_err();
+        assert!(e.to_string().contains("clearing_core"), "{e}");
+    }
 }
 
 #[test]

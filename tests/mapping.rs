@@ -157,8 +157,8 @@ fn a_blocked_corridor_has_no_path_and_names_its_blockers() {
                 for &(i, j) in &b.blocking_cells {
                     let (x, y) = g.cell_centre(i, j);
                     assert_eq!(cm.master().cost(i, j), LETHAL_OBSTACLE);
-                    // The box's visible face, not the walls.
-                    assert!((1.95..2.3).contains(&x) && y.abs() < 0.5, "blocker at ({x}, {y})");
+                    // The box's visible face, not the walls (|y| >= 0.6).
+                    assert!((1.95..2.3).contains(&x) && y.abs() < 0.58, "blocker at ({x}, {y})");
                 }
             }
             (o, want) => panic!("expected path = {want}, got {o:?}"),

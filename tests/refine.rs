@@ -178,6 +178,8 @@ fn refinement_needs_its_touch_frames() {
     assert!(Refiner::new(base_head(), RefineConfig { frames: 0, ..Default::default() }).is_err());
     let e = Refiner::new(base_head(), RefineConfig { keyframes: 1_000_000_000, ..Default::default() }).unwrap_err();
     assert!(e.to_string().contains("keyframes"), "{e}");
+    let e = Refiner::new(base_head(), RefineConfig { replay_views: 1000, ..Default::default() }).unwrap_err();
+    assert_eq!(e.to_string(), "refinement config: replay_views = 1000 must be at most 100");
 }
 
 #[test]
@@ -331,4 +333,44 @@ fn the_hand_on_the_plant_stays_out_of_the_interaction_mask() {
     assert_eq!(hand_in(m), 0);
     assert!(m.iter().filter(|m| **m > 0.0).count() > 0, "the plant around the hand stays");
     assert!(cleaned.row.is_some(), "{}", cleaned.guard);
+}
+
+#[test]
+fn a_refinement_relabels_what_the_robot_saw_on_its_way_in() {
+    // A second patch of the unfamiliar plant, seen only on the way in; then
+    // the robot stands facing the first patch for longer than its latest
+    // keyframes last, and the person touches that one.
+    let run = |replay_views: usize| {
+        let mut s = scene();
+        let other = LabelledBox::new([2.0, -1.6, 0.0], [2.4, -1.1, 0.8], SemanticClass::Plant, 0.2);
+        s.scene = s.scene.clone().with_box(other);
+        let mut refiner = Refiner::new(base_head(), RefineConfig { replay_views, ..Default::default() }).unwrap();
+        let mut map = VoxelMap::new(VoxelMapConfig { voxel_size: 0.05, ..Default::default() }).unwrap();
+        let way_in = (0..4).map(|i| optical_pose(Point3::new(-0.9 + 0.3 * f64::from(i), -1.0, 0.6), 0.0, 0.3));
+        let standing = std::iter::repeat_n(optical_pose(Point3::new(0.0, 0.0, 0.6), 0.35, 0.3), 12);
+        for (i, t) in way_in.chain(standing).enumerate() {
+            let k = s.scene.render_keyframe(&s.k, &t, 4, i as f64, toy_features).unwrap();
+            map.integrate(&refiner.observe(k).unwrap()).unwrap();
+        }
+        let lethal_before = costmap(&mut map).master().cost_at(2.05, -1.35);
+        for i in 0..5 {
+            let k = refiner.cache().latest().unwrap().clone();
+            let k = Keyframe { stamp: 20.0 + f64::from(i), ..k };
+            let keys = touched(&map, &s, &k);
+            refiner.observe(k.clone()).unwrap();
+            refiner.touch(&mut map, &keys, &k);
+        }
+        let report = refiner.refine(&mut map).unwrap();
+        assert!(report.row.is_some(), "{}", report.guard);
+        let after = costmap(&mut map);
+        let cost = |x: f64, y: f64| after.master().cost_at(x, y);
+        assert_eq!(cost(2.05, 0.55), Some(LETHAL_OBSTACLE), "the box stays lethal");
+        (lethal_before, cost(2.05, -1.35), cost(2.05, -0.25), report.replayed_frames)
+    };
+    // Views: the 4 on the way in and the first standing one; then the latest 10.
+    let (l, passable) = (Some(LETHAL_OBSTACLE), Some(50));
+    assert_eq!(run(20), (l, passable, passable, 5 + 10), "the way-in views are replayed: both patches pass");
+    // Without them, what only the way in saw keeps the old verdict: the
+    // other patch, and voxels of the touched one seen from there alone.
+    assert_eq!(run(0), (l, l, l, 10), "without views");
 }

@@ -4,17 +4,22 @@
 //! A miss can only change a voxel that already exists (a missing voxel
 //! cannot be made "more free"), and a voxel hit in the same frame is never
 //! missed by it (occupied wins, as in OctoMap, so grazing rays do not eat
-//! the floor). Two methods give the same set, up to rays that only touch a
-//! voxel's face:
+//! the floor). A ray clears a voxel only when it passes through the voxel's
+//! core, the central cube of `clearing_core` times its edge: a ray that
+//! cuts a corner of a voxel mostly saw the free space beside the surface,
+//! and rays passing beside a thin obstacle (an arm, a pipe) through the
+//! corners of its voxels would otherwise erase it (OctoMap's erosion of
+//! thin structure). Two methods give the same set, up to rays that only
+//! touch a core's face:
 //!
 //! - [`ClearingMethod::RayWalk`] walks every ray with 3D DDA. It walks over
 //!   blocks of 8³ voxels first and voxel by voxel only inside blocks that
 //!   hold an existing voxel, setting bits in a dense frame-local bitset that
 //!   the existing voxels are then looked up in. Cost ∝ rays × length.
 //! - [`ClearingMethod::Projective`] turns the question round: for each
-//!   existing voxel not hit in this frame, project its box into the image;
+//!   existing voxel not hit in this frame, project its core into the image;
 //!   it is missed when the segment from the camera to the end of any pixel's
-//!   ray inside that footprint crosses the box (slab test). Cost ∝ existing
+//!   ray inside that footprint crosses the core (slab test). Cost ∝ existing
 //!   voxels in view, which is why it is the default.
 
 use nalgebra::{Isometry3, Point3};
@@ -49,6 +54,15 @@ pub(super) struct FrameRays<'a> {
     pub ends: &'a [([f64; 3], bool)],
     /// Voxel size, metres.
     pub voxel_size: f64,
+    /// Edge of the core a ray must cross, as a fraction of the voxel's edge.
+    pub core: f64,
+}
+
+/// The corners of `key`'s core, with voxels of edge `edge`.
+fn core_box(key: VoxelKey, edge: f64, core: f64) -> (Point3<f64>, Point3<f64>) {
+    let inset = edge * (1.0 - core) / 2.0;
+    let lo = Point3::new(f64::from(key.x), f64::from(key.y), f64::from(key.z)) * edge;
+    (lo + nalgebra::Vector3::repeat(inset), lo + nalgebra::Vector3::repeat(edge - inset))
 }
 
 /// A dense bitset over the key box `lo ..= lo + dims − 1`.
@@ -87,7 +101,7 @@ impl<'a> BoxBits<'a> {
 }
 
 /// Ray walk: the candidates (existing voxels inside `lo ..= hi`, the box
-/// the rays span, not hit this frame) that some ray passes through.
+/// the rays span, not hit this frame) whose core some ray passes through.
 pub(super) fn missed_by_walk(
     rays: &FrameRays<'_>,
     (lo, hi): (VoxelKey, VoxelKey),
@@ -100,9 +114,26 @@ pub(super) fn missed_by_walk(
         blocks.set(block_of(k));
     }
     let mut free = BoxBits::new(lo, hi, bits);
-    let o = rays.t_map_camera.translation.vector / rays.voxel_size;
+    let o = Point3::from(rays.t_map_camera.translation.vector / rays.voxel_size);
     for &(e, include_end) in rays.ends {
-        for_each_voxel_on_segment_in_blocks([o.x, o.y, o.z], e, include_end, BLOCK, |b| blocks.get(b), |k| free.set(k));
+        // In voxel units the segment runs over t in [0, 1).
+        let inv = [1.0 / (e[0] - o.x), 1.0 / (e[1] - o.y), 1.0 / (e[2] - o.z)];
+        let through_core = |k: VoxelKey| {
+            let (mins, maxs) = core_box(k, 1.0, rays.core);
+            segment_crosses_box(&o, &inv, 1.0, &mins, &maxs)
+        };
+        for_each_voxel_on_segment_in_blocks(
+            [o.x, o.y, o.z],
+            e,
+            include_end,
+            BLOCK,
+            |b| blocks.get(b),
+            |k| {
+                if through_core(k) {
+                    free.set(k)
+                }
+            },
+        );
     }
     missed.extend(candidates.iter().copied().filter(|&k| free.get(k)));
 }
@@ -205,7 +236,7 @@ impl Projector<'_> {
     }
 }
 
-/// Projective: the candidates that the segment of some pixel's ray crosses.
+/// Projective: the candidates whose core the segment of some pixel's ray crosses.
 ///
 /// Candidates come block by block (8³ voxels); a block that no pixel sees,
 /// or that every ray in its footprint ends before, is passed over whole,
@@ -259,8 +290,7 @@ pub(super) fn missed_by_projection(
             continue;
         }
         for &key in run {
-            let mins = corner(key, s);
-            let maxs = mins + nalgebra::Vector3::repeat(s);
+            let (mins, maxs) = core_box(key, s, rays.core);
             let Some(f) = view.footprint(&mins, &maxs) else { continue };
             if view.occluded(&f) {
                 continue;
@@ -301,4 +331,76 @@ fn segment_crosses_box(o: &Point3<f64>, inv: &[f64; 3], t_end: f64, mins: &Point
         t1 = t1.min(ta.max(tb));
     }
     t0 <= t1 && t0 < t_end * (1.0 - 1e-9)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::optical_pose;
+
+    /// Whether one ray along +x at height `z` and offset `y` clears the
+    /// voxel (40, 0, 10) (x 2.0–2.05, y 0–0.05, z 0.5–0.55), per method.
+    fn clears(y: f64, z: f64, core: f64) -> [bool; 2] {
+        clears_ray(Point3::new(0.0, y, z), (0.0, 0.0), 5.0, false, core)
+    }
+
+    /// Whether the ray from `origin` along (yaw, pitch), ending at depth
+    /// `t_end` (its end voxel cleared too when `truncated`), clears the
+    /// voxel (40, 0, 10), per method.
+    fn clears_ray(origin: Point3<f64>, (yaw, pitch): (f64, f64), t_end: f64, truncated: bool, core: f64) -> [bool; 2] {
+        let k = PinholeIntrinsics { fx: 1.0, fy: 1.0, cx: 0.5, cy: 0.5, width: 1, height: 1 };
+        let pose = optical_pose(origin, yaw, pitch);
+        let s = 0.05;
+        let p = pose * Point3::new(0.0, 0.0, t_end);
+        let end = [p.x / s, p.y / s, p.z / s];
+        let t = [t_end as f32];
+        let ends = [(end, truncated)];
+        let rays = FrameRays { intrinsics: &k, t_map_camera: &pose, t_end: &t, ends: &ends, voxel_size: s, core };
+        let key = VoxelKey::new(40, 0, 10);
+        let span = (VoxelKey::new(0, -1, 9), VoxelKey::new(101, 1, 12));
+        let mut tile_max = Vec::new();
+        let (mut bits, mut block_bits, mut by_projection, mut by_walk) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        missed_by_projection(&rays, &[key], &mut tile_max, &mut by_projection);
+        missed_by_walk(&rays, span, &[key], (&mut bits, &mut block_bits), &mut by_walk);
+        [by_projection == [key], by_walk == [key]]
+    }
+
+    #[test]
+    fn a_ray_clears_a_voxel_through_its_core_only() {
+        // Through the centre: cleared under either rule, by either method.
+        assert_eq!(clears(0.025, 0.525, 0.5), [true, true]);
+        assert_eq!(clears(0.025, 0.525, 1.0), [true, true]);
+        // Through a corner (5 mm from two faces): only the whole-voxel rule clears it.
+        assert_eq!(clears(0.005, 0.505, 1.0), [true, true]);
+        assert_eq!(clears(0.005, 0.505, 0.5), [false, false]);
+        // Just inside the core's edge (12.5 mm in from the faces).
+        assert_eq!(clears(0.013, 0.513, 0.5), [true, true]);
+        assert_eq!(clears(0.012, 0.513, 0.5), [false, false]);
+    }
+
+    #[test]
+    fn an_oblique_ray_clears_the_voxels_whose_core_it_crosses_and_stops_at_its_end() {
+        // From 0.6 m up at the origin, aimed at the voxel's centre (2.025, 0.025, 0.525).
+        let o = Point3::new(0.0, 0.0, 0.6);
+        let (dx, dy, dz) = (2.025f64, 0.025f64, 0.525f64 - 0.6);
+        let (yaw, pitch) = (dy.atan2(dx), -dz.atan2(dx.hypot(dy)));
+        // The depth (along the optical axis, which is the ray) of the centre.
+        let centre = (dx * dx + dy * dy + dz * dz).sqrt();
+        for core in [0.5, 1.0] {
+            assert_eq!(clears_ray(o, (yaw, pitch), 5.0, false, core), [true, true], "core {core}: through the centre");
+        }
+        // A return 30 mm short of the centre ends before the voxel (25 mm
+        // along x, the ray's main axis): nothing of it is cleared.
+        for core in [0.5, 1.0] {
+            assert_eq!(clears_ray(o, (yaw, pitch), centre - 0.03, false, core), [false, false], "core {core}");
+        }
+        // A truncated ray (no return, cut at max_ray_length) ending at the
+        // centre clears it (a return there would make the voxel a hit).
+        assert_eq!(clears_ray(o, (yaw, pitch), centre, true, 0.5), [true, true]);
+        // The same direction 20 mm to the side cuts only the voxel's rim.
+        let side = Point3::new(0.0, 0.02, 0.6);
+        assert_eq!(clears_ray(side, (yaw, pitch), 5.0, false, 0.5), [false, false]);
+        assert_eq!(clears_ray(side, (yaw, pitch), 5.0, false, 1.0), [true, true]);
+    }
 }

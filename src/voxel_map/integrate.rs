@@ -23,7 +23,7 @@ pub struct IntegrationStats {
     pub rays_cast: usize,
     /// Distinct voxels hit.
     pub voxels_hit: usize,
-    /// Existing voxels that a ray passed through.
+    /// Existing voxels that a ray passed through (through their core).
     pub voxels_missed: usize,
     /// Voxels dropped because they fell below the free threshold.
     pub voxels_removed: usize,
@@ -151,7 +151,7 @@ fn no_return_around(depth: &crate::camera::DepthImage, col: u32, row: u32) -> bo
     })
 }
 
-/// The candidates some ray of `rays` passes through, by `method`, appended to `missed`.
+/// The candidates whose core some ray of `rays` passes through, by `method`, appended to `missed`.
 fn find_missed(
     method: ClearingMethod,
     rays: &FrameRays<'_>,
@@ -346,6 +346,7 @@ impl VoxelMap {
                 t_end: &scratch.t_end,
                 ends: &scratch.ends,
                 voxel_size: s,
+                core: cfg.clearing_core,
             };
             let bits = (&mut scratch.bits, &mut scratch.block_bits);
             find_missed(
@@ -368,7 +369,14 @@ impl VoxelMap {
                 (c - origin).norm() - s * 0.87 >= near && !known
             };
             let candidates: Vec<VoxelKey> = scratch.candidates.iter().copied().filter(beyond).collect();
-            let rays = FrameRays { intrinsics: k, t_map_camera: &t, t_end: &nr_t_end, ends: &nr_ends, voxel_size: s };
+            let rays = FrameRays {
+                intrinsics: k,
+                t_map_camera: &t,
+                t_end: &nr_t_end,
+                ends: &nr_ends,
+                voxel_size: s,
+                core: cfg.clearing_core,
+            };
             let bits = (&mut scratch.bits, &mut scratch.block_bits);
             find_missed(cfg.clearing, &rays, (lo, hi), &candidates, &mut scratch.tile_max, bits, &mut scratch.missed);
         }

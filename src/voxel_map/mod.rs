@@ -51,6 +51,9 @@ pub enum VoxelMapError {
     /// A sensor-model parameter is out of range.
     #[error("invalid sensor model: {0}")]
     BadSensorModel(String),
+    /// `clearing_core` is not in (0, 1].
+    #[error("clearing_core = {0} must be in (0, 1]")]
+    BadClearingCore(f64),
     /// `no_return_clearing` is not `0 <= near <= far <= max_ray_length`.
     #[error(
         "invalid range limits: no_return_clearing [{near}, {far}] needs 0 <= near <= far <= max_ray_length ({ray})"
@@ -115,6 +118,14 @@ pub struct VoxelMapConfig {
     pub depth_edge_margin: u32,
     /// How free space along the rays is found (both methods agree).
     pub clearing: ClearingMethod,
+    /// A ray clears a voxel only through its core, the central cube of
+    /// this fraction of the voxel's edge, in (0, 1]: rays beside a thin
+    /// obstacle that cut the corners of its voxels leave it (1 is
+    /// OctoMap's rule, every voxel the ray touches). A camera that does not
+    /// move still crosses every core while its rays lie closer than the
+    /// core's edge: 0.5 of a 5 cm voxel is 2.5 cm, which a 320-pixel-wide
+    /// 87° camera's rays are apart at about 4 m.
+    pub clearing_core: f64,
     /// `[near, far]`, metres: a pixel without a depth return clears the
     /// voxels along its ray between these distances from the camera, as a
     /// return beyond `far` would (nav2's `inf_is_valid`). This is what
@@ -141,6 +152,7 @@ impl Default for VoxelMapConfig {
             depth_edge_threshold: 0.03,
             depth_edge_margin: 3,
             clearing: ClearingMethod::default(),
+            clearing_core: 0.5,
             no_return_clearing: [0.0, 0.0],
             sensor: SensorModel::default(),
         }
@@ -164,6 +176,9 @@ impl VoxelMapConfig {
                 "depth_edge_threshold ({}) must be finite and >= 0, depth_edge_margin ({}) at most 64",
                 self.depth_edge_threshold, self.depth_edge_margin
             )));
+        }
+        if !(self.clearing_core > 0.0 && self.clearing_core <= 1.0) {
+            return Err(VoxelMapError::BadClearingCore(self.clearing_core));
         }
         let [near, far] = self.no_return_clearing;
         if !(near.is_finite() && far.is_finite() && 0.0 <= near && near <= far && far <= ray) {

@@ -20,7 +20,7 @@ pub fn sigmoid(l: f64) -> f64 {
 pub struct SensorModel {
     /// P(occupied | a depth return in the voxel).
     pub prob_hit: f64,
-    /// P(occupied | a ray passed through the voxel).
+    /// P(occupied | a ray passed through the voxel's core).
     pub prob_miss: f64,
     /// Lower clamp on occupancy probability, so a voxel can become occupied again quickly.
     pub clamp_min: f64,

@@ -81,6 +81,10 @@ struct Outcome {
     obstacles_walled_off: usize,
     obstacles_planned_through: usize,
     named_wrongly: usize,
+    /// Cells named for touching where the helper stood (the helper is
+    /// neither a bystander nor a plant; counted apart).
+    #[serde(default)]
+    helper_named: usize,
     /// Artificial-object pixels called plant on the last touch frame, %.
     collateral: Option<f64>,
     failures: Vec<String>,
@@ -112,6 +116,7 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
         obstacles_walled_off: r.obstacles_walled_off.len(),
         obstacles_planned_through: r.obstacles_planned_through.len(),
         named_wrongly: r.named_wrongly.len(),
+        helper_named: r.helper_named.len(),
         collateral: r.refine_checks.last().map(|c| c.obstacle_as_plant * 100.0),
         failures: r.failures(&scenario),
         sim_s: r.sim_time,
@@ -154,6 +159,7 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         obstacles_walled_off: 0,
         obstacles_planned_through: 0,
         named_wrongly: 0,
+        helper_named: 0,
         collateral: None,
         failures: vec![why.clone()],
         sim_s: 0.0,
@@ -191,6 +197,10 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     let entered: usize = all.iter().map(|o| o.obstacles_planned_through).sum();
     let walled: usize = all.iter().map(|o| o.obstacles_walled_off).sum();
     let named: usize = all.iter().map(|o| o.named_wrongly).sum();
+    let helper: usize = all.iter().map(|o| o.helper_named).sum();
+    let helper_runs = count(&|o| o.helper_named > 0);
+    let missed_untouched = count(&|o| o.reachable && !o.goal_reached && o.touches == 0);
+    let missed_touched = count(&|o| o.reachable && !o.goal_reached && o.touches > 0);
     let mut per_blockage: Vec<f64> =
         all.iter().filter(|o| o.blockages > 0).map(|o| o.touches as f64 / o.blockages as f64).collect();
     let mut stuck: Vec<f64> = all.iter().map(|o| o.stuck_events as f64).collect();
@@ -207,10 +217,13 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += "| figure | value |\n|---|---|\n";
     s += &format!("| scenarios passing every check | {passed} of {n} ({:.1} %) |\n", pct(passed, n));
     s += &format!("| reachable goals reached | {reached} of {reachable} ({:.1} %) |\n", pct(reached, reachable));
+    s +=
+        &format!("| reachable goals missed: with no touch / after touches | {missed_untouched} / {missed_touched} |\n");
     s += &format!("| real-obstacle cells freed | {freed} |\n");
     s += &format!("| freed cells no path could reach (walled off by lethal cells; not failures) | {walled} |\n");
     s += &format!("| real-obstacle cells entered by a plan | {entered} |\n");
     s += &format!("| cells named for touching that hold a person or object | {named} |\n");
+    s += &format!("| cells named for touching where the helper stood (runs) | {helper} ({helper_runs}) |\n");
     s += &format!(
         "| touches per blockage, median / p90 | {:.1} / {:.1} |\n",
         q(&mut per_blockage, 0.5),
