@@ -7,7 +7,7 @@
 //! leaves, seen only on the way in, would keep the old head's verdict
 //! after a refinement however well the new row reads them. A frame that
 //! leaves the last K becomes a view when its camera stands at least
-//! [`VIEW_SPACING_M`] or [`VIEW_SPACING_RAD`] from the newest view.
+//! [`VIEW_SPACING_M`] or [`VIEW_SPACING_RAD`] from every view kept.
 //!
 //! Memory per keyframe: features `D · (W/s) · (H/s)` f32, traversability
 //! `(W/s) · (H/s)` f32 and depth `W · H` f32. At 320×240, D = 32, s = 4:
@@ -51,8 +51,8 @@ impl Keyframe {
     }
 }
 
-/// A frame leaving the latest ones becomes a view when its camera moved at
-/// least this far from the newest view's, metres.
+/// A frame leaving the latest ones becomes a view when its camera stands at
+/// least this far from every view's, metres.
 pub const VIEW_SPACING_M: f64 = 0.25;
 
 /// … or turned at least this much, radians (15°).
