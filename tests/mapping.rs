@@ -316,3 +316,39 @@ fn stamps_keep_their_order_when_a_long_lived_map_moves_its_epoch() {
     let e = map.integrate(&frame(&scene, f64::NAN)).unwrap_err();
     assert!(e.to_string().contains("not finite"), "{e}");
 }
+
+#[test]
+fn a_person_who_left_is_cleared_against_a_background_of_depth_edges() {
+    // Foliage-like background: 3 cm posts every 6 cm at 2.5 m before a wall
+    // at 3.2 m, so every pixel behind the person lies at a depth edge
+    // (edge pixels insert nothing); beside them a solid post.
+    let post = LabelledBox::new([2.5, 0.5, 0.0], [2.8, 0.8, 1.0], SemanticClass::ArtificialObject, 0.0);
+    let mut background = SyntheticScene::ground_only()
+        .with_box(LabelledBox::new([3.2, -1.5, 0.0], [3.4, 1.5, 1.5], SemanticClass::ArtificialObject, 0.0))
+        .with_box(post);
+    for k in 0..20 {
+        let y = -0.8 + 0.06 * f64::from(k);
+        background =
+            background.with_box(LabelledBox::new([2.5, y, 0.0], [2.53, y + 0.03, 1.0], SemanticClass::Plant, 0.9));
+    }
+    let person = LabelledBox::new([1.2, -0.2, 0.0], [1.5, 0.2, 1.0], SemanticClass::ArtificialObject, 0.0);
+    let with_person = background.clone().with_box(person);
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    for i in 0..10 {
+        map.integrate(&frame(&with_person, f64::from(i))).unwrap();
+    }
+    let chest = Point3::new(1.2, 0.0, 0.5);
+    assert!(!map.voxels_in_sphere(&chest, 0.04).unwrap().is_empty());
+    let around_post =
+        parry3d_f64::bounding_volume::Aabb::new(Point3::new(2.4, 0.45, 0.1), Point3::new(2.85, 0.85, 1.0));
+    let post_voxels = |map: &VoxelMap| map.voxels_in_aabb(&around_post).unwrap().len();
+    let before = post_voxels(&map);
+    assert!(before > 10);
+    // The person walks off; the rays at the posts' edges clear up to just
+    // short of the nearest surface around them.
+    for i in 10..40 {
+        map.integrate(&frame(&background, f64::from(i))).unwrap();
+    }
+    assert!(map.voxels_in_sphere(&chest, 0.04).unwrap().is_empty(), "where the person stood is still occupied");
+    assert!(post_voxels(&map) >= before, "the solid post was eroded");
+}

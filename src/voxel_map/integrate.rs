@@ -62,6 +62,9 @@ pub(super) struct Scratch {
     bits: Vec<u64>,
     block_bits: Vec<u64>,
     edges: Vec<bool>,
+    /// Per pixel, the nearest valid depth within the edge margin and one
+    /// pixel (infinite where none): how far an edge pixel's ray is free.
+    nearest: Vec<f32>,
     tile_max: Vec<f32>,
 }
 
@@ -113,6 +116,33 @@ pub(super) fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, mar
                     out[rr * w + c] = true;
                 }
             }
+        }
+    }
+}
+
+/// Per pixel, the smallest valid depth within `radius` pixels (a square
+/// window; infinite where there is none), into `out`.
+fn nearest_depth(depth: &crate::camera::DepthImage, radius: u32, out: &mut Vec<f32>) {
+    let (w, h) = (depth.width() as usize, depth.height() as usize);
+    let r = radius as usize;
+    let d: Vec<f32> =
+        depth.data().iter().map(|v| if crate::camera::is_valid_depth(*v) { *v } else { f32::INFINITY }).collect();
+    // Separable: along rows, then along columns.
+    let mut rows = vec![f32::INFINITY; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            rows[y * w + x] = d[y * w + x.saturating_sub(r)..=y * w + (x + r).min(w - 1)]
+                .iter()
+                .copied()
+                .fold(f32::INFINITY, f32::min);
+        }
+    }
+    out.clear();
+    out.resize(w * h, f32::INFINITY);
+    for y in 0..h {
+        for x in 0..w {
+            out[y * w + x] =
+                (y.saturating_sub(r)..=(y + r).min(h - 1)).map(|yy| rows[yy * w + x]).fold(f32::INFINITY, f32::min);
         }
     }
 }
@@ -243,6 +273,9 @@ impl VoxelMap {
 
         let k = &frame.intrinsics;
         depth_edges(&frame.depth, cfg.depth_edge_threshold, cfg.depth_edge_margin, &mut scratch.edges);
+        if cfg.depth_edge_threshold > 0.0 {
+            nearest_depth(&frame.depth, cfg.depth_edge_margin + 1, &mut scratch.nearest);
+        }
         let [near, far] = cfg.no_return_clearing;
         // A frame mostly without returns is a sensor that sees nothing
         // (something right in front of the lens), not open space.
@@ -261,6 +294,25 @@ impl VoxelMap {
                     nr_t_end.push(f32::NAN);
                 }
                 if scratch.edges[(row * k.width + col) as usize] {
+                    // An edge pixel's depth may be a flying pixel between
+                    // the surfaces around it, but its ray is free up to the
+                    // nearest of them: it clears that far, a voxel short,
+                    // and inserts nothing.
+                    // A pixel without a return of its own clears nothing:
+                    // what it missed may be nearer (black, or too close).
+                    let Some(own) = frame.depth.get(col, row) else { continue };
+                    let z = own.min(f64::from(scratch.nearest[(row * k.width + col) as usize])) - s;
+                    let p_c = k.back_project_pixel(col, row, z.max(0.0));
+                    if z.is_finite() && p_c.coords.norm() >= cfg.min_range {
+                        let z = z.min(cfg.max_ray_length / p_c.coords.norm() * z);
+                        let end = t * k.back_project_pixel(col, row, z);
+                        let e = [end.x / s, end.y / s, end.z / s];
+                        let ek = key_of(e);
+                        lo = VoxelKey::new(lo.x.min(ek.x), lo.y.min(ek.y), lo.z.min(ek.z));
+                        hi = VoxelKey::new(hi.x.max(ek.x), hi.y.max(ek.y), hi.z.max(ek.z));
+                        *scratch.t_end.last_mut().expect("pushed above") = z as f32;
+                        scratch.ends.push((e, true));
+                    }
                     continue;
                 }
                 let Some(z) = frame.depth.get(col, row) else {

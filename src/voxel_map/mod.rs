@@ -112,9 +112,12 @@ pub struct VoxelMapConfig {
     /// than this (1/m) are edge pixels (0 disables). 0.03 catches 2 m
     /// against 2.13 m, and not a floor at a grazing angle.
     pub depth_edge_threshold: f64,
-    /// Pixels within this many pixels of an edge pixel are not fused at all:
+    /// Pixels within this many pixels of an edge pixel insert no return:
     /// flying pixels and the worst of the colour–depth registration error
-    /// live there, and they paint plant labels onto pots and back.
+    /// live there, and they paint plant labels onto pots and back. Their
+    /// rays still clear, up to one voxel short of the nearest depth within
+    /// this margin and one pixel (the nearer surface at the edge), so that
+    /// where a person stood in front of foliage clears once they leave.
     pub depth_edge_margin: u32,
     /// How free space along the rays is found (both methods agree).
     pub clearing: ClearingMethod,
