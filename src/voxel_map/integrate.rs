@@ -65,6 +65,7 @@ pub(super) struct Scratch {
     /// Per pixel, the nearest valid depth within the edge margin and one
     /// pixel (infinite where none): how far an edge pixel's ray is free.
     nearest: Vec<f32>,
+    nearest_rows: Vec<f32>,
     tile_max: Vec<f32>,
 }
 
@@ -121,30 +122,34 @@ pub(super) fn depth_edges(depth: &crate::camera::DepthImage, threshold: f64, mar
 }
 
 /// Per pixel, the smallest valid depth within `radius` pixels (a square
-/// window; infinite where there is none), into `out`.
-fn nearest_depth(depth: &crate::camera::DepthImage, radius: u32, out: &mut Vec<f32>) {
+/// window; infinite where there is none), into `out`; `rows` is scratch.
+fn nearest_depth(depth: &crate::camera::DepthImage, radius: u32, rows: &mut Vec<f32>, out: &mut Vec<f32>) {
     let (w, h) = (depth.width() as usize, depth.height() as usize);
     let r = radius as usize;
-    let d: Vec<f32> =
-        depth.data().iter().map(|v| if crate::camera::is_valid_depth(*v) { *v } else { f32::INFINITY }).collect();
+    let d = depth.data();
+    let valid = |v: f32| if crate::camera::is_valid_depth(v) { v } else { f32::INFINITY };
     // Separable: along rows, then along columns.
-    let mut rows = vec![f32::INFINITY; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            rows[y * w + x] = d[y * w + x.saturating_sub(r)..=y * w + (x + r).min(w - 1)]
+    rows.clear();
+    rows.extend((0..h).flat_map(|y| {
+        (0..w).map(move |x| {
+            d[y * w + x.saturating_sub(r)..=y * w + (x + r).min(w - 1)]
                 .iter()
-                .copied()
-                .fold(f32::INFINITY, f32::min);
-        }
-    }
+                .fold(f32::INFINITY, |m, v| m.min(valid(*v)))
+        })
+    }));
     out.clear();
-    out.resize(w * h, f32::INFINITY);
-    for y in 0..h {
-        for x in 0..w {
-            out[y * w + x] =
-                (y.saturating_sub(r)..=(y + r).min(h - 1)).map(|yy| rows[yy * w + x]).fold(f32::INFINITY, f32::min);
-        }
-    }
+    out.extend((0..h).flat_map(|y| {
+        let rows = &rows;
+        (0..w).map(move |x| {
+            (y.saturating_sub(r)..=(y + r).min(h - 1)).map(|yy| rows[yy * w + x]).fold(f32::INFINITY, f32::min)
+        })
+    }));
+}
+
+/// Grows the box `lo..=hi` to hold `k`.
+fn widen(lo: &mut VoxelKey, hi: &mut VoxelKey, k: VoxelKey) {
+    *lo = VoxelKey::new(lo.x.min(k.x), lo.y.min(k.y), lo.z.min(k.z));
+    *hi = VoxelKey::new(hi.x.max(k.x), hi.y.max(k.y), hi.z.max(k.z));
 }
 
 /// Half-width of the window that must hold no return at all before a
@@ -274,7 +279,7 @@ impl VoxelMap {
         let k = &frame.intrinsics;
         depth_edges(&frame.depth, cfg.depth_edge_threshold, cfg.depth_edge_margin, &mut scratch.edges);
         if cfg.depth_edge_threshold > 0.0 {
-            nearest_depth(&frame.depth, cfg.depth_edge_margin + 1, &mut scratch.nearest);
+            nearest_depth(&frame.depth, cfg.depth_edge_margin + 1, &mut scratch.nearest_rows, &mut scratch.nearest);
         }
         let [near, far] = cfg.no_return_clearing;
         // A frame mostly without returns is a sensor that sees nothing
@@ -297,9 +302,9 @@ impl VoxelMap {
                     // An edge pixel's depth may be a flying pixel between
                     // the surfaces around it, but its ray is free up to the
                     // nearest of them: it clears that far, a voxel short,
-                    // and inserts nothing.
-                    // A pixel without a return of its own clears nothing:
-                    // what it missed may be nearer (black, or too close).
+                    // and inserts nothing. One without a return of its own
+                    // clears nothing: what it missed may be nearer (black,
+                    // or too close).
                     let Some(own) = frame.depth.get(col, row) else { continue };
                     let z = own.min(f64::from(scratch.nearest[(row * k.width + col) as usize])) - s;
                     let p_c = k.back_project_pixel(col, row, z.max(0.0));
@@ -307,9 +312,7 @@ impl VoxelMap {
                         let z = z.min(cfg.max_ray_length / p_c.coords.norm() * z);
                         let end = t * k.back_project_pixel(col, row, z);
                         let e = [end.x / s, end.y / s, end.z / s];
-                        let ek = key_of(e);
-                        lo = VoxelKey::new(lo.x.min(ek.x), lo.y.min(ek.y), lo.z.min(ek.z));
-                        hi = VoxelKey::new(hi.x.max(ek.x), hi.y.max(ek.y), hi.z.max(ek.z));
+                        widen(&mut lo, &mut hi, key_of(e));
                         *scratch.t_end.last_mut().expect("pushed above") = z as f32;
                         scratch.ends.push((e, true));
                     }
@@ -321,9 +324,7 @@ impl VoxelMap {
                         let z = far / p_c.coords.norm();
                         let end = t * k.back_project_pixel(col, row, z);
                         let e = [end.x / s, end.y / s, end.z / s];
-                        let ek = key_of(e);
-                        lo = VoxelKey::new(lo.x.min(ek.x), lo.y.min(ek.y), lo.z.min(ek.z));
-                        hi = VoxelKey::new(hi.x.max(ek.x), hi.y.max(ek.y), hi.z.max(ek.z));
+                        widen(&mut lo, &mut hi, key_of(e));
                         *nr_t_end.last_mut().expect("pushed above") = z as f32;
                         nr_ends.push((e, true));
                     }
@@ -369,9 +370,7 @@ impl VoxelMap {
                     (p_m, z, !hit)
                 };
                 let e = [end.x / s, end.y / s, end.z / s];
-                let ek = key_of(e);
-                lo = VoxelKey::new(lo.x.min(ek.x), lo.y.min(ek.y), lo.z.min(ek.z));
-                hi = VoxelKey::new(hi.x.max(ek.x), hi.y.max(ek.y), hi.z.max(ek.z));
+                widen(&mut lo, &mut hi, key_of(e));
                 *scratch.t_end.last_mut().expect("pushed above") = t_end as f32;
                 scratch.ends.push((e, include_end));
             }
