@@ -19,6 +19,7 @@ use nalgebra::Point3;
 use crate::frame::SemanticImage;
 use crate::head::{CosineHead, HeadError};
 use crate::keyframes::Keyframe;
+use crate::surface::{block_centre, block_depths};
 
 /// Anchors are thinned to one point per cube of this edge (metres): a
 /// touch marks tens of voxels within 5 cm of the hand, and a few points
@@ -90,31 +91,17 @@ impl RowAnchors {
     /// centre ray at the block's median valid depth; `None` where the block
     /// has no return.
     pub fn surface_points(k: &Keyframe) -> Vec<Option<Point3<f64>>> {
-        let f = &k.output.features;
-        let (fw, fh) = (f.width(), f.height());
+        let fw = k.output.features.width();
         let stride = (k.depth.width() / fw).max(1);
-        let mut depths = Vec::with_capacity((stride * stride) as usize);
-        let mut points = Vec::with_capacity((fw * fh) as usize);
-        for r in 0..fh {
-            for c in 0..fw {
-                depths.clear();
-                for dr in 0..stride {
-                    for dc in 0..stride {
-                        depths.extend(k.depth.get(c * stride + dc, r * stride + dr));
-                    }
-                }
-                if depths.is_empty() {
-                    points.push(None);
-                    continue;
-                }
-                depths.sort_by(f64::total_cmp);
-                let z = depths[depths.len() / 2];
-                let u = f64::from(c * stride) + f64::from(stride) / 2.0;
-                let v = f64::from(r * stride) + f64::from(stride) / 2.0;
-                points.push(Some(k.t_map_camera * k.intrinsics.back_project(u, v, z)));
-            }
-        }
-        points
+        block_depths(k)
+            .into_iter()
+            .enumerate()
+            .map(|(i, z)| {
+                let (c, r) = (i as u32 % fw, i as u32 / fw);
+                let (u, v) = block_centre(c, r, stride);
+                z.map(|z| k.t_map_camera * k.intrinsics.back_project(u, v, z))
+            })
+            .collect()
     }
 
     /// Which imprinted rows speak at each feature pixel of `k`, as

@@ -60,6 +60,7 @@ pub mod progress;
 pub mod refine;
 pub mod scene_model;
 pub mod stats;
+pub mod surface;
 pub mod synthetic;
 pub mod touch;
 pub mod voxel_map;

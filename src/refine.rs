@@ -36,6 +36,7 @@ use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, cosine};
 use crate::imprint::{ImprintError, ImprintMethod, ImprintPair, imprint};
 use crate::keyframes::{Keyframe, KeyframeCache};
 use crate::scene_model::FeatureMap;
+use crate::surface::{FlatSurfaceConfig, flat_cells, veto_flat};
 use crate::touch::{EarlierView, TouchConfig, coverage, mask_of_voxels, without_foreground};
 use crate::voxel_map::{VoxelKey, VoxelMap, VoxelMapError};
 
@@ -57,13 +58,17 @@ pub struct GuardConfig {
     /// Largest share of feature pixels outside the interaction region that a
     /// new row may turn into plant, over the cached keyframes.
     pub max_outside_change: f64,
+    /// Largest share of the outside pixels known not to be plant whatever
+    /// they look like (flat faces, detected people) that a new row may
+    /// turn into plant: these are the real obstacles a looser row would free.
+    pub max_known_change: f64,
     /// Try narrowing the row (a `min_cos` threshold) before rejecting it.
     pub narrow: bool,
 }
 
 impl Default for GuardConfig {
     fn default() -> Self {
-        Self { max_outside_change: 0.15, narrow: true }
+        Self { max_outside_change: 0.15, max_known_change: 0.02, narrow: true }
     }
 }
 
@@ -122,6 +127,9 @@ pub struct RefineConfig {
     /// [`crate::anchors`]); rows a loaded head brought speak nowhere.
     /// `inf` turns this off: every row speaks everywhere.
     pub anchor_radius: f64,
+    /// Flat faces (see [`crate::surface`]): fused as artificial whatever
+    /// the head says, and never trained on.
+    pub flat_surfaces: FlatSurfaceConfig,
 }
 
 impl Default for RefineConfig {
@@ -140,6 +148,7 @@ impl Default for RefineConfig {
             max_object_share: 0.4,
             train_before_touch: false,
             anchor_radius: 2.0,
+            flat_surfaces: FlatSurfaceConfig::default(),
         }
     }
 }
@@ -191,9 +200,13 @@ impl RefineConfig {
                 self.anchor_radius
             )));
         }
-        let g = self.guard.max_outside_change;
-        if !(g.is_finite() && (0.0..=1.0).contains(&g)) {
-            return Err(RefineError::Config(format!("guard.max_outside_change {g} must lie in [0, 1]")));
+        self.flat_surfaces.validate().map_err(RefineError::Config)?;
+        for (name, g) in
+            [("max_outside_change", self.guard.max_outside_change), ("max_known_change", self.guard.max_known_change)]
+        {
+            if !(g.is_finite() && (0.0..=1.0).contains(&g)) {
+                return Err(RefineError::Config(format!("guard.{name} {g} must lie in [0, 1]")));
+            }
         }
         Ok(())
     }
@@ -215,12 +228,17 @@ pub enum RefineError {
     #[error(transparent)]
     Map(#[from] VoxelMapError),
     /// Most of the training weight looks like an object the base head knows
-    /// (see `RefineConfig::max_rival_cos`, `max_object_share`): the touch
-    /// was not on a misread plant.
-    #[error("the touched pixels look like a known non-plant object (median cosine {median_cos:.3})")]
+    /// (see `RefineConfig::max_rival_cos`, `max_object_share`) or lies on a
+    /// flat face (see [`crate::surface`]): the touch was not on a misread plant.
+    #[error(
+        "the touched pixels look like a known non-plant object or lie on a flat face (median cosine {median_cos:.3}, {:.0} % of the weight on flat faces)",
+        flat_share * 100.0
+    )]
     LooksLikeObject {
         /// Median cosine of the left-out pixels to the closest non-plant base row.
         median_cos: f32,
+        /// Share of the training weight that lay on flat faces.
+        flat_share: f64,
     },
     /// With `train_before_touch`: no cached frame from before the hand
     /// came shows the touched voxels.
@@ -468,9 +486,30 @@ impl Refiner {
     }
 
     /// The semantic image of a keyframe under the current head, each
-    /// imprinted row speaking only near its anchors.
+    /// imprinted row speaking only near its anchors, flat faces artificial.
     pub fn semantics(&self, k: &Keyframe) -> Result<SemanticImage, HeadError> {
-        self.anchors.semantic_image(&self.head, k)
+        let mut s = self.anchors.semantic_image(&self.head, k)?;
+        veto_flat(&mut s, &self.flat_cells(k), self.config.flat_surfaces.confidence);
+        Ok(s)
+    }
+
+    /// Per feature pixel of a keyframe, whether it is known not to be plant
+    /// whatever it looks like: on a flat face, or near a detected person.
+    fn known_not_plant(&self, k: &Keyframe) -> Vec<bool> {
+        let mut known = self.flat_cells(k);
+        if let Some(people) = &k.people {
+            let stride = stride_of(k);
+            let cov = coverage(people, k.depth.width(), k.depth.height(), stride);
+            for (n, c) in known.iter_mut().zip(cov) {
+                *n |= c > 0.0;
+            }
+        }
+        known
+    }
+
+    /// Per feature pixel of a keyframe, whether it lies on a flat face.
+    pub fn flat_cells(&self, k: &Keyframe) -> Vec<bool> {
+        flat_cells(k, &self.config.flat_surfaces)
     }
 
     /// The winning row per feature pixel of a keyframe, as in
@@ -624,6 +663,7 @@ impl Refiner {
         // Per training pixel, its cosine to the closest non-plant base row:
         // the ones left out and the ones kept.
         let (mut left_out, mut kept, mut left_weight): (Vec<f32>, Vec<f32>, f64) = (Vec::new(), Vec::new(), 0.0);
+        let mut flat_weight = 0.0;
         let masks: Vec<Vec<f32>> = touches
             .iter()
             .map(|t| {
@@ -639,10 +679,15 @@ impl Refiner {
                     self.config.mask_mode,
                     self.anchors.speaker(k),
                 );
-                for (w, x) in m.iter_mut().zip(o.features.pixels()).filter(|(w, _)| **w > 0.0) {
+                // Pixels on a flat face, or that look like the objects the
+                // base head knows, are left out: a touch on them is a touch
+                // on an object, not on a plant the head misreads.
+                let flat = self.flat_cells(k);
+                for ((w, x), flat) in m.iter_mut().zip(o.features.pixels()).zip(flat).filter(|((w, _), _)| **w > 0.0) {
                     let c = self.head.rival_cos(x, SemanticClass::Plant);
-                    if c >= self.config.max_rival_cos {
+                    if flat || c >= self.config.max_rival_cos {
                         left_weight += f64::from(*w);
+                        flat_weight += if flat { f64::from(*w) } else { 0.0 };
                         *w = 0.0;
                         left_out.push(c);
                     } else {
@@ -657,7 +702,11 @@ impl Refiner {
         // fringe, not a plant the base head misreads.
         if !left_out.is_empty() && left_weight >= self.config.max_object_share * (left_weight + training_weight) {
             left_out.sort_by(|a, b| a.total_cmp(b));
-            return Err(RefineError::LooksLikeObject { median_cos: left_out[left_out.len() / 2] });
+            let median_cos = left_out[left_out.len() / 2];
+            return Err(RefineError::LooksLikeObject {
+                median_cos,
+                flat_share: flat_weight / (left_weight + training_weight),
+            });
         }
         kept.sort_by(|a, b| a.total_cmp(b));
         let base_rival_cos = kept.get(kept.len() / 2).copied().unwrap_or(-1.0);
@@ -734,18 +783,23 @@ impl Refiner {
         let Ok(new_row) = candidate.push_row(row.clone()) else {
             return GuardDecision::Rejected { outside_change: 1.0 };
         };
-        // Per outside pixel that is not plant now and that the row would turn plant: its cosine.
-        let mut flips: Vec<f32> = Vec::new();
-        let mut outside = 0usize;
+        // Per outside pixel that is not plant now and that the row would
+        // turn plant: its cosine, and whether the pixel is known not to be
+        // plant whatever it looks like (a flat face, a detected person).
+        let mut flips: Vec<(f32, bool)> = Vec::new();
+        let (mut outside, mut known) = (0usize, 0usize);
         for k in self.cache.frames() {
             let mask = mask_of_voxels(map, touched, &k.depth, &k.intrinsics, &k.t_map_camera);
-            let cov = coverage(&mask, k.depth.width(), k.depth.height(), stride_of(k));
+            let stride = stride_of(k);
+            let cov = coverage(&mask, k.depth.width(), k.depth.height(), stride);
+            let known_not_plant = self.known_not_plant(k);
             let speaks = self.anchors.speaker(k);
             for (i, (x, c)) in k.output.features.pixels().zip(&cov).enumerate() {
                 if *c > 0.0 {
                     continue;
                 }
                 outside += 1;
+                known += usize::from(known_not_plant[i]);
                 // What the map is told now; the new row is judged as if it
                 // spoke everywhere, as a reloaded head's rows once did.
                 let now = self.head.predict_where(x, |r| speaks(i, r));
@@ -753,22 +807,24 @@ impl Refiner {
                     continue;
                 }
                 if candidate.predict_where(x, |r| r == new_row || speaks(i, r)).is_plant() {
-                    flips.push(cosine(weight, x));
+                    flips.push((cosine(weight, x), known_not_plant[i]));
                 }
             }
         }
-        let share = |t: f32| flips.iter().filter(|c| **c >= t).count() as f64 / outside.max(1) as f64;
+        let known_bound = self.config.guard.max_known_change;
+        let share = |t: f32| flips.iter().filter(|(c, _)| *c >= t).count() as f64 / outside.max(1) as f64;
+        let known_share = |t: f32| flips.iter().filter(|(c, k)| *k && *c >= t).count() as f64 / known.max(1) as f64;
+        let within = |t: f32| share(t) <= bound && known_share(t) <= known_bound;
         let before = share(-1.0);
-        if before <= bound {
+        if within(-1.0) {
             return GuardDecision::Accepted { outside_change: before };
         }
         if self.config.guard.narrow && !masked_cos.is_empty() {
             masked_cos.sort_by(|a, b| a.total_cmp(b));
             for q in 1..10 {
                 let t = masked_cos[masked_cos.len() * q / 10];
-                let after = share(t);
-                if after <= bound {
-                    return GuardDecision::Narrowed { min_cos: t, before, after };
+                if within(t) {
+                    return GuardDecision::Narrowed { min_cos: t, before, after: share(t) };
                 }
             }
         }

@@ -12,6 +12,7 @@ use plantnav::head::CosineHead;
 use plantnav::imprint::ImprintMethod;
 use plantnav::keyframes::Keyframe;
 use plantnav::refine::{GuardConfig, GuardDecision, MaskMode, RefineConfig, Refiner};
+use plantnav::surface::FlatSurfaceConfig;
 use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
 use plantnav::touch::{HandKeypoint, HandReach, TouchConfig};
 use plantnav::voxel_map::{VoxelKey, VoxelMap, VoxelMapConfig};
@@ -67,12 +68,31 @@ fn run(config: RefineConfig) -> (Refiner, VoxelMap, Scene) {
     run_in(scene(), base_head(), config)
 }
 
+/// `config` without the flat-face veto: the synthetic plant is a box, whose
+/// faces the veto calls artificial whatever the features say, and these
+/// tests are about the features (the veto has tests of its own below).
+fn boxy(config: RefineConfig) -> RefineConfig {
+    RefineConfig { flat_surfaces: FlatSurfaceConfig { enabled: false, ..config.flat_surfaces }, ..config }
+}
+
 /// Three cached and fused frames of `s` under `head`.
 fn run_in(s: Scene, head: CosineHead, config: RefineConfig) -> (Refiner, VoxelMap, Scene) {
+    run_with(s, head, boxy(config), |_| None)
+}
+
+/// [`run_in`] with `config` as it is and each keyframe's person mask from `people`.
+fn run_with(
+    s: Scene,
+    head: CosineHead,
+    config: RefineConfig,
+    people: impl Fn(&Keyframe) -> Option<Vec<bool>>,
+) -> (Refiner, VoxelMap, Scene) {
     let mut refiner = Refiner::new(head, config).unwrap();
     let mut map = VoxelMap::new(VoxelMapConfig { voxel_size: 0.05, ..Default::default() }).unwrap();
     for i in 0..3 {
-        let frame = refiner.observe(keyframe(&s, f64::from(i))).unwrap();
+        let mut k = keyframe(&s, f64::from(i));
+        k.people = people(&k);
+        let frame = refiner.observe(k).unwrap();
         map.integrate(&frame).unwrap();
     }
     (refiner, map, s)
@@ -151,7 +171,7 @@ fn the_guard_rejects_a_row_that_claims_what_was_not_touched() {
     // A bound of 0 forbids any outside pixel from turning into plant; the
     // untouched rest of the plant does, and narrowing cannot help because
     // all its pixels share the touched pixels' features.
-    let guard = GuardConfig { max_outside_change: 0.0, narrow: true };
+    let guard = GuardConfig { max_outside_change: 0.0, narrow: true, ..Default::default() };
     let (mut refiner, mut map, s) = run(RefineConfig { guard, ..Default::default() });
     for i in 0..5 {
         let k = keyframe(&s, 10.0 + f64::from(i));
@@ -167,6 +187,62 @@ fn the_guard_rejects_a_row_that_claims_what_was_not_touched() {
     assert_eq!(report.row, None);
     assert_eq!(refiner.head().rows().len(), 3);
     assert_eq!(costmap(&mut map).master().cost_at(2.05, -0.25), Some(LETHAL_OBSTACLE), "nothing changed");
+}
+
+#[test]
+fn the_guard_narrows_or_rejects_a_row_that_claims_a_detected_person() {
+    // Any share of all outside pixels is allowed, but none of those known
+    // not to be plant: here a detector calls the far half of the plant a
+    // person, whose features are the touched pixels' own.
+    let guard = GuardConfig { max_outside_change: 1.0, max_known_change: 0.0, narrow: true };
+    let far_half = |k: &Keyframe| {
+        let mut people = vec![false; (k.depth.width() * k.depth.height()) as usize];
+        for (i, p) in people.iter_mut().enumerate() {
+            let (c, r) = (i as u32 % k.depth.width(), i as u32 / k.depth.width());
+            if let Some(z) = k.depth.get(c, r) {
+                let q = k.t_map_camera * k.intrinsics.back_project_pixel(c, r, z);
+                *p = q.x > 1.99 && q.z > 0.05 && q.y > 0.0 && q.y < 0.1;
+            }
+        }
+        Some(people)
+    };
+    let (mut refiner, mut map, s) =
+        run_with(scene(), base_head(), boxy(RefineConfig { guard, ..Default::default() }), far_half);
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        let keys = touched(&map, &s, &k);
+        refiner.touch(&mut map, &keys, &k);
+    }
+    let report = refiner.refine(&mut map).unwrap();
+    assert!(matches!(report.guard, GuardDecision::Rejected { .. }), "{}", report.guard);
+    assert_eq!(report.row, None);
+    // Without the person the same row is accepted.
+    let (mut refiner, mut map, s) =
+        run_with(scene(), base_head(), boxy(RefineConfig { guard, ..Default::default() }), |_| None);
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        let keys = touched(&map, &s, &k);
+        refiner.touch(&mut map, &keys, &k);
+    }
+    assert!(matches!(refiner.refine(&mut map).unwrap().guard, GuardDecision::Accepted { .. }));
+}
+
+#[test]
+fn a_touch_on_a_flat_face_trains_nothing_and_it_stays_lethal() {
+    // The synthetic plant is a box 2 m off: its face is flat, so whatever
+    // its features say it is no pushable plant.
+    let flat = FlatSurfaceConfig { max_range_m: 3.0, ..Default::default() };
+    let (mut refiner, mut map, s) =
+        run_with(scene(), base_head(), RefineConfig { flat_surfaces: flat, ..Default::default() }, |_| None);
+    for i in 0..5 {
+        let k = keyframe(&s, 10.0 + f64::from(i));
+        let keys = touched(&map, &s, &k);
+        assert!(refiner.touch(&mut map, &keys, &k).mask_pixels > 0);
+    }
+    let e = refiner.refine(&mut map).unwrap_err();
+    assert!(e.to_string().contains("100 % of the weight on flat faces"), "{e}");
+    assert_eq!(refiner.head().imprinted_rows(), 0);
+    assert_eq!(costmap(&mut map).master().cost_at(2.05, -0.25), Some(LETHAL_OBSTACLE));
 }
 
 #[test]
@@ -344,7 +420,7 @@ fn a_refinement_relabels_what_the_robot_saw_on_its_way_in() {
         let mut s = scene();
         let other = LabelledBox::new([2.0, -1.6, 0.0], [2.4, -1.1, 0.8], SemanticClass::Plant, 0.2);
         s.scene = s.scene.clone().with_box(other);
-        let mut refiner = Refiner::new(base_head(), RefineConfig { replay_views, ..Default::default() }).unwrap();
+        let mut refiner = Refiner::new(base_head(), boxy(RefineConfig { replay_views, ..Default::default() })).unwrap();
         let mut map = VoxelMap::new(VoxelMapConfig { voxel_size: 0.05, ..Default::default() }).unwrap();
         let way_in = (0..4).map(|i| optical_pose(Point3::new(-0.9 + 0.3 * f64::from(i), -1.0, 0.6), 0.0, 0.3));
         let standing = std::iter::repeat_n(optical_pose(Point3::new(0.0, 0.0, 0.6), 0.35, 0.3), 12);
