@@ -28,6 +28,8 @@ use std::collections::HashSet;
 use std::path::Path;
 use std::time::Instant;
 
+use nalgebra::Point3;
+
 use serde::{Deserialize, Serialize};
 
 use crate::anchors::RowAnchors;
@@ -36,7 +38,7 @@ use crate::head::{CosineHead, HeadError, HeadRow, RowOrigin, cosine};
 use crate::imprint::{ImprintError, ImprintMethod, ImprintPair, imprint};
 use crate::keyframes::{Keyframe, KeyframeCache};
 use crate::scene_model::FeatureMap;
-use crate::surface::{FlatSurfaceConfig, flat_cells, veto_flat};
+use crate::surface::{FlatSurfaceConfig, flat_cells, flat_faces, flat_points, veto_flat};
 use crate::touch::{EarlierView, TouchConfig, coverage, mask_of_voxels, without_foreground};
 use crate::voxel_map::{VoxelKey, VoxelMap, VoxelMapError};
 
@@ -488,8 +490,12 @@ impl Refiner {
     /// The semantic image of a keyframe under the current head, each
     /// imprinted row speaking only near its anchors, flat faces artificial.
     pub fn semantics(&self, k: &Keyframe) -> Result<SemanticImage, HeadError> {
+        self.semantics_with(k, &self.flat_cells(k))
+    }
+
+    fn semantics_with(&self, k: &Keyframe, flat: &[bool]) -> Result<SemanticImage, HeadError> {
         let mut s = self.anchors.semantic_image(&self.head, k)?;
-        veto_flat(&mut s, &self.flat_cells(k), self.config.flat_surfaces.confidence);
+        veto_flat(&mut s, flat, self.config.flat_surfaces.confidence);
         Ok(s)
     }
 
@@ -520,23 +526,33 @@ impl Refiner {
 
     /// The frame the voxel map fuses for a keyframe.
     pub fn frame_for(&self, k: &Keyframe) -> Result<Frame, HeadError> {
+        self.frame_with(k, &self.flat_cells(k))
+    }
+
+    fn frame_with(&self, k: &Keyframe, flat: &[bool]) -> Result<Frame, HeadError> {
         Ok(Frame {
             depth: k.depth.clone(),
             intrinsics: k.intrinsics,
             t_map_camera: k.t_map_camera,
-            semantics: self.semantics(k)?,
+            semantics: self.semantics_with(k, flat)?,
             stamp: k.stamp,
             people: k.people.clone(),
         })
     }
 
-    /// Caches a frame for replay and returns the frame to fuse; a frame
-    /// whose parts disagree (sizes, pose, stamp) is an error and not cached.
-    pub fn observe(&mut self, k: Keyframe) -> Result<Frame, HeadError> {
-        let frame = self.frame_for(&k)?;
+    /// Caches a frame for replay and returns the frame to fuse, with the
+    /// map points of its feature pixels on flat faces (for
+    /// [`VoxelMap::add_flat_faces`] once it is fused); a frame whose parts
+    /// disagree (sizes, pose, stamp) is an error and not cached.
+    pub fn observe(&mut self, k: Keyframe) -> Result<(Frame, Vec<Point3<f64>>), HeadError> {
+        let (flat, cores) = flat_faces(&k, &self.config.flat_surfaces);
+        let frame = self.frame_with(&k, &flat)?;
         frame.validate()?;
+        // Voxels count only their faces' cores: a leaf resting against a box
+        // lies within the rims' tolerance of the face.
+        let points = flat_points(&k, &cores);
         self.cache.push(k);
-        Ok(frame)
+        Ok((frame, points))
     }
 
     /// A frame with the touching hand and the voxels it touches (chosen

@@ -165,11 +165,19 @@ fn fit_plane(points: &[Point3<f64>]) -> Plane {
 /// Per feature pixel of `k`, whether its surface lies on a flat face that
 /// is not floor (see the module docs). All `false` when disabled.
 pub fn flat_cells(k: &Keyframe, config: &FlatSurfaceConfig) -> Vec<bool> {
+    flat_faces(k, config).0
+}
+
+/// [`flat_cells`], and per feature pixel whether its own patch is planar:
+/// the face without its rims, where nothing beside the face (a leaf
+/// resting on a box) can be.
+pub fn flat_faces(k: &Keyframe, config: &FlatSurfaceConfig) -> (Vec<bool>, Vec<bool>) {
     let f = &k.output.features;
     let (fw, fh) = (f.width(), f.height());
     let mut flat = vec![false; (fw * fh) as usize];
+    let mut cores = flat.clone();
     if !config.enabled {
-        return flat;
+        return (flat, cores);
     }
     let stride = (k.depth.width() / fw).max(1);
     let depths = block_depths(k);
@@ -214,6 +222,7 @@ pub fn flat_cells(k: &Keyframe, config: &FlatSurfaceConfig) -> Vec<bool> {
             if plane.normal.dot(&up).abs() >= level && height < config.floor_height_m {
                 continue;
             }
+            cores[(r * fw + c) as usize] = true;
             // The face up to its rims: every feature pixel in the patch whose
             // surface lies on this plane, save the floor where a wall meets it.
             let reach = (half / f64::from(stride)).ceil() as i64;
@@ -231,7 +240,30 @@ pub fn flat_cells(k: &Keyframe, config: &FlatSurfaceConfig) -> Vec<bool> {
             }
         }
     }
-    flat
+    // A core below the floor's height (a wall's foot) is no face either.
+    for (c, f) in cores.iter_mut().zip(&flat) {
+        *c &= *f;
+    }
+    (flat, cores)
+}
+
+/// The map points of every depth return in the `flat` feature pixels of
+/// `k` (as [`flat_cells`] gives them): where the map's voxels lie on a face.
+pub fn flat_points(k: &Keyframe, flat: &[bool]) -> Vec<Point3<f64>> {
+    let fw = k.output.features.width();
+    let stride = (k.depth.width() / fw).max(1);
+    let mut points = Vec::new();
+    for (i, _) in flat.iter().enumerate().filter(|(_, f)| **f) {
+        let (c, r) = (i as u32 % fw, i as u32 / fw);
+        for row in r * stride..(r + 1) * stride {
+            for col in c * stride..(c + 1) * stride {
+                if let Some(z) = k.depth.get(col, row) {
+                    points.push(k.t_map_camera * k.intrinsics.back_project_pixel(col, row, z));
+                }
+            }
+        }
+    }
+    points
 }
 
 /// Calls the `flat` pixels of `semantics` artificial with `confidence`, and
@@ -282,7 +314,7 @@ mod tests {
 
     /// Deterministic noise of σ ≈ `sigma` (a sum of three uniform values).
     fn noise(u: f64, v: f64, sigma: f64) -> f64 {
-        let hash = |s: f64| ((u * 12.9898 + v * 78.233 + s).sin() * 43758.5453).fract();
+        let hash = |s: f64| ((u * 12.9898 + v * 78.233 + s).sin() * 43758.5453).rem_euclid(1.0);
         (hash(0.0) + hash(1.0) + hash(2.0) - 1.5) * 2.0 * sigma
     }
 
@@ -294,6 +326,11 @@ mod tests {
         let flat = flat_cells(&wall, &config);
         assert!(flat[centre], "a face-on wall at 1.2 m");
         assert!(flat.iter().filter(|f| **f).count() > flat.len() / 2);
+        let (faces, cores) = flat_faces(&wall, &config);
+        assert_eq!(faces, flat);
+        assert!(cores[centre], "the centre is a core");
+        assert!(cores.iter().zip(&faces).all(|(c, f)| !c || *f), "cores lie on faces");
+        assert!(cores.iter().filter(|c| **c).count() < faces.iter().filter(|f| **f).count(), "rims are no cores");
         // A ball of radius 0.13 m (the largest leaf) at 1 m, face-on, before
         // a wall at 3 m.
         let leaf = keyframe(|u, v, k| {

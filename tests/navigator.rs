@@ -12,7 +12,7 @@ use plantnav::costmap::{LETHAL_OBSTACLE, PlantLayer};
 use plantnav::frame::SemanticClass;
 use plantnav::keyframes::Keyframe;
 use plantnav::navigator::{
-    BasePose, NavEvent, Navigator, NavigatorConfig, NavigatorError, StuckReason, TouchIgnoredReason,
+    BasePose, BlockingCause, NavEvent, Navigator, NavigatorConfig, NavigatorError, StuckReason, TouchIgnoredReason,
 };
 use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
 use plantnav::touch::HandKeypoint;
@@ -403,4 +403,29 @@ fn a_saved_map_loads_into_a_new_navigator_with_the_same_costmap() {
     let e = coarse.load_map(&path).unwrap_err().to_string();
     assert!(e.contains("mapped with") && e.contains("voxel_size: 0.05"), "{e}");
     assert!(coarse.load_map(&dir.path().join("none.pnvm")).is_err());
+}
+
+#[test]
+fn leaves_with_a_flat_face_block_as_a_flat_face_and_are_never_named() {
+    // The synthetic leaves are a box: judged as far as 3 m, their front
+    // face is flat, so whatever the head calls it no touch can free its
+    // core (the face without the rims a leaf resting on it could reach),
+    // and no cell holding it is named for touching.
+    let s = row_end();
+    let mut config = config();
+    config.refine.flat_surfaces.max_range_m = 3.0;
+    let mut nav = s.navigator_with(config, 5);
+    let layer = PlantLayer::new(config.costmap.plant_layer);
+    let g = *nav.costmap().geometry();
+    let (i, j) = g.world_to_cell(LEAVES.0, LEAVES.1).unwrap();
+    assert!(lethal(&nav, LEAVES.0, LEAVES.1));
+    assert!(layer.explain_cell(nav.voxel_map(), &g, i, j).flat_face > 0, "no flat-face voxels in the leaves' cell");
+    let planned = nav.plan().unwrap();
+    let [NavEvent::Stuck(stuck)] = planned.events.as_slice() else { panic!("{:?}", planned.events) };
+    let flat = stuck.causes.iter().filter(|c| matches!(c, BlockingCause::FlatFace { .. })).count();
+    assert!(2 * flat > stuck.causes.len(), "{:?}", stuck.causes);
+    for p in stuck.touch_points() {
+        let (i, j) = g.world_to_cell(p[0], p[1]).unwrap();
+        assert_eq!(layer.explain_cell(nav.voxel_map(), &g, i, j).flat_face, 0, "{p:?}: a flat face is named to touch");
+    }
 }

@@ -92,8 +92,9 @@ fn run_with(
     for i in 0..3 {
         let mut k = keyframe(&s, f64::from(i));
         k.people = people(&k);
-        let frame = refiner.observe(k).unwrap();
+        let (frame, flat) = refiner.observe(k).unwrap();
         map.integrate(&frame).unwrap();
+        map.add_flat_faces(&flat);
     }
     (refiner, map, s)
 }
@@ -426,7 +427,7 @@ fn a_refinement_relabels_what_the_robot_saw_on_its_way_in() {
         let standing = std::iter::repeat_n(optical_pose(Point3::new(0.0, 0.0, 0.6), 0.35, 0.3), 12);
         for (i, t) in way_in.chain(standing).enumerate() {
             let k = s.scene.render_keyframe(&s.k, &t, 4, i as f64, toy_features).unwrap();
-            map.integrate(&refiner.observe(k).unwrap()).unwrap();
+            map.integrate(&refiner.observe(k).unwrap().0).unwrap();
         }
         let lethal_before = costmap(&mut map).master().cost_at(2.05, -1.35);
         for i in 0..5 {

@@ -11,7 +11,8 @@
 //! - in the band `[ground_clearance, robot_height]`, a plant whose fused
 //!   traversability is at least `traversable_threshold` → `passable_cost`;
 //! - any other occupied voxel in the band (an artificial object, a plant
-//!   with low traversability) → [`LETHAL_OBSTACLE`].
+//!   with low traversability, a detected person, a voxel on a flat face
+//!   whatever its class) → [`LETHAL_OBSTACLE`].
 //!
 //! The worst voxel decides. Only cells over changed columns are recomputed.
 
@@ -91,6 +92,9 @@ pub struct CellEvidence {
     pub min_traversability: f64,
     /// Voxels where a detected person was seen (lethal whatever their class).
     pub person: usize,
+    /// Voxels on a flat face ([`crate::voxel_map::Voxel::on_flat_face`]):
+    /// lethal whatever their class, and no touch changes them.
+    pub flat_face: usize,
     /// Traversable plant voxels.
     pub passable_plant: usize,
     /// Ground voxels and voxels below the ground clearance.
@@ -146,6 +150,7 @@ impl PlantLayer {
             match (c, v.class()) {
                 (LETHAL_OBSTACLE, _) if floor => e.floor_object += 1,
                 (LETHAL_OBSTACLE, _) if v.shows_person(memory) => e.person += 1,
+                (LETHAL_OBSTACLE, _) if v.on_flat_face() => e.flat_face += 1,
                 (LETHAL_OBSTACLE, SemanticClass::Plant) => {
                     e.untraversable_plant += 1;
                     e.min_traversability = e.min_traversability.min(v.traversability());
@@ -200,7 +205,9 @@ impl PlantLayer {
                         } else {
                             FREE_SPACE
                         }
-                    } else if v.shows_person(self.config.person_memory_s) {
+                    } else if v.shows_person(self.config.person_memory_s) || v.on_flat_face() {
+                        // A person, or the face of something made: whatever
+                        // the head calls it now, or after a refinement.
                         LETHAL_OBSTACLE
                     } else {
                         match v.class() {
@@ -293,6 +300,29 @@ mod tests {
         v.add_hits(hits, 0, MapStamp::default());
         map.insert(VoxelKey::new(0, 0, 10), v).unwrap();
         map
+    }
+
+    #[test]
+    fn a_flat_face_is_lethal_whatever_the_head_calls_it() {
+        let g = CostmapGeometry::new(0.0, 0.0, 0.05, 2, 2).unwrap();
+        let layer = PlantLayer::new(PlantLayerConfig::default());
+        let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+        let cfg = *map.config();
+        let mut v = Voxel::unobserved(MapStamp::default());
+        for _ in 0..3 {
+            v.fuse_occupancy(true, &cfg.sensor);
+            v.fuse_class(&one_hot(SemanticClass::Plant, 0.9), &cfg.sensor);
+            v.fuse_traversability(0.9, &cfg.sensor);
+        }
+        v.add_hits(3, 0, MapStamp::default());
+        map.insert(VoxelKey::new(0, 0, 10), v).unwrap();
+        assert_eq!(layer.cell_cost(&map, &g, 0, 0), PlantLayerConfig::default().passable_cost);
+        let on_face = [map.centre_of(VoxelKey::new(0, 0, 10))];
+        assert_eq!(map.add_flat_faces(&on_face), 0, "one frame is not enough");
+        assert_eq!(map.add_flat_faces(&[on_face[0], on_face[0]]), 1, "each voxel counts once a frame");
+        assert_eq!(layer.cell_cost(&map, &g, 0, 0), LETHAL_OBSTACLE);
+        let e = layer.explain_cell(&map, &g, 0, 0);
+        assert_eq!((e.flat_face, e.passable_plant, e.untraversable_plant), (1, 0, 0));
     }
 
     #[test]

@@ -194,6 +194,12 @@ pub enum BlockingCause {
         /// Voxels where the person was seen.
         voxels: usize,
     },
+    /// The face of something made (a box, a wall; see [`crate::surface`]):
+    /// lethal whatever the head calls it, so no touch changes it.
+    FlatFace {
+        /// Voxels on the face.
+        voxels: usize,
+    },
 }
 
 impl BlockingCause {
@@ -217,6 +223,7 @@ impl std::fmt::Display for BlockingCause {
             BlockingCause::ObjectAtFloor { voxels } => write!(f, "{voxels} floor-level voxels called artificial"),
             BlockingCause::Inflation => write!(f, "inflation of lethal cells nearby"),
             BlockingCause::Person { voxels } => write!(f, "{voxels} voxels where a person is"),
+            BlockingCause::FlatFace { voxels } => write!(f, "{voxels} voxels on a flat face"),
         }
     }
 }
@@ -599,11 +606,11 @@ impl<'s> Navigator<'s> {
             self.sink.imprinted_pixels(w, h, &won);
         }
         // Labels, validates and caches it; a frame whose parts disagree is not cached.
-        let frame = match refiner.observe(keyframe) {
+        let (frame, flat) = match refiner.observe(keyframe) {
             Ok(f) => f,
             Err(e) => return Ok(dropped(stamp, &e)),
         };
-        self.integrate(frame)
+        self.integrate(frame, &flat)
     }
 
     /// One frame with class probabilities from elsewhere (another model, an
@@ -613,7 +620,7 @@ impl<'s> Navigator<'s> {
             return Ok(dropped(frame.stamp, &reason));
         }
         // The map validates the frame; a refused one comes back dropped.
-        self.integrate(frame)
+        self.integrate(frame, &[])
     }
 
     fn stale(&self, stamp: f64) -> Option<String> {
@@ -624,12 +631,14 @@ impl<'s> Navigator<'s> {
         }
     }
 
-    fn integrate(&mut self, frame: Frame) -> Result<FrameUpdate, NavigatorError> {
+    /// Fuses `frame`, then counts the flat faces it saw at `flat` (map points).
+    fn integrate(&mut self, frame: Frame, flat: &[Point3<f64>]) -> Result<FrameUpdate, NavigatorError> {
         self.sink.semantics(&frame.semantics);
         let clock = Instant::now();
         if let Err(e) = self.map.integrate(&frame) {
             return Ok(dropped(frame.stamp, &e));
         }
+        self.map.add_flat_faces(flat);
         self.last_stamp = Some(frame.stamp);
         let fuse_ms = ms(clock);
         let clock = Instant::now();
@@ -722,7 +731,9 @@ impl<'s> Navigator<'s> {
                 .filter(|&(i, j)| {
                     matches!(
                         self.blocking_cause(i, j),
-                        BlockingCause::ObjectAtFloor { .. } | BlockingCause::TouchRefused { .. }
+                        BlockingCause::ObjectAtFloor { .. }
+                            | BlockingCause::TouchRefused { .. }
+                            | BlockingCause::FlatFace { .. }
                     )
                 })
                 .collect()
@@ -829,6 +840,9 @@ impl<'s> Navigator<'s> {
         let e = layer.explain_cell(&self.map, costmap.geometry(), i, j);
         if e.person > 0 {
             return BlockingCause::Person { voxels: e.person };
+        }
+        if e.flat_face > 0 {
+            return BlockingCause::FlatFace { voxels: e.flat_face };
         }
         if e.floor_object > 0 {
             return BlockingCause::ObjectAtFloor { voxels: e.floor_object };
@@ -1126,6 +1140,7 @@ pub fn describe_stuck(e: &StuckReport) -> String {
             BlockingCause::ObjectAtFloor { .. } => "an object at the floor",
             BlockingCause::Inflation => "inflation",
             BlockingCause::Person { .. } => "a person",
+            BlockingCause::FlatFace { .. } => "a flat face",
         };
         match counts.iter_mut().find(|(n, _)| n == name) {
             Some((_, k)) => *k += 1,

@@ -24,7 +24,7 @@ pub use key::{KEY_LIMIT, VoxelKey};
 pub use parry3d_f64::bounding_volume::Aabb;
 pub use persist::{MAX_SAVED_VOXELS, MapFileError};
 pub use raycast::{SegmentWalk, for_each_voxel_on_segment, for_each_voxel_on_segment_in_blocks};
-pub use voxel::{LOG_LIMIT, MapStamp, SensorModel, Voxel, logit, sigmoid};
+pub use voxel::{FLAT_FACE_FRAMES, LOG_LIMIT, MapStamp, SensorModel, Voxel, logit, sigmoid};
 
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::query::PointQuery;
@@ -313,6 +313,27 @@ impl VoxelMap {
     /// The voxel with this key, if observed.
     pub fn get(&self, key: VoxelKey) -> Option<&Voxel> {
         key.in_range().then(|| self.voxels.get(key)).flatten()
+    }
+
+    /// Counts one frame's view of a flat face (see [`crate::surface`]) in
+    /// the existing voxels holding `points` (each voxel once); returns how
+    /// many voxels became [`Voxel::on_flat_face`] by it.
+    pub fn add_flat_faces(&mut self, points: &[Point3<f64>]) -> usize {
+        let mut keys: Vec<VoxelKey> = points.iter().filter_map(|p| self.key_of(p).ok()).collect();
+        keys.sort_by_key(|k| k.pack());
+        keys.dedup();
+        let mut became = 0;
+        for key in keys {
+            // Only a count that still moves changes the column.
+            if self.get(key).is_some_and(|v| v.flat_face_frames() < 3)
+                && let Some(v) = self.get_mut(key)
+            {
+                let was = v.on_flat_face();
+                v.add_flat_face();
+                became += usize::from(!was && v.on_flat_face());
+            }
+        }
+        became
     }
 
     /// Mutable access to a voxel; its column is marked changed.

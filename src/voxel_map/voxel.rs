@@ -136,6 +136,14 @@ pub(super) const RECORD_BYTES: usize = 24;
 const LEADING_MASK: u8 = 0b11;
 const INTERACTED: u8 = 1 << 2;
 const PERSON_SEEN: u8 = 1 << 3;
+/// Bits 4–5: frames in which a flat face (see [`crate::surface`]) lay
+/// here, saturating at 3.
+const FLAT_SHIFT: u8 = 4;
+const FLAT_MASK: u8 = 0b11 << FLAT_SHIFT;
+
+/// Frames that must have seen a flat face in a voxel before it counts as
+/// one: a single frame's chance arrangement of leaves does not.
+pub const FLAT_FACE_FRAMES: u8 = 2;
 
 /// The fused state of one voxel, in 24 bytes: class evidence, traversability
 /// and occupancy as 16-bit log-values, hit counts, and three stamps.
@@ -150,7 +158,8 @@ pub struct Voxel {
     object_hits: u16,
     /// Returns of a detected person, which carry no class evidence (saturating).
     person_hits: u8,
-    /// Bits 0–1: the leading class; bit 2: interacted; bit 3: a person was seen.
+    /// Bits 0–1: the leading class; bit 2: interacted; bit 3: a person was
+    /// seen; bits 4–5: frames that saw a flat face here.
     flags: u8,
     last_update: MapStamp,
     created: MapStamp,
@@ -225,6 +234,23 @@ impl Voxel {
         self.flags |= INTERACTED;
     }
 
+    /// Whether at least [`FLAT_FACE_FRAMES`] frames saw a flat face here:
+    /// the face of something made, which no touch makes a plant.
+    pub fn on_flat_face(&self) -> bool {
+        self.flat_face_frames() >= FLAT_FACE_FRAMES
+    }
+
+    /// Frames that saw a flat face here, up to 3.
+    pub fn flat_face_frames(&self) -> u8 {
+        (self.flags & FLAT_MASK) >> FLAT_SHIFT
+    }
+
+    /// Counts one more frame that saw a flat face here.
+    pub fn add_flat_face(&mut self) {
+        let n = ((self.flags & FLAT_MASK) >> FLAT_SHIFT).saturating_add(1).min(3);
+        self.flags = (self.flags & !FLAT_MASK) | (n << FLAT_SHIFT);
+    }
+
     /// Moves every stamp `by` milliseconds earlier, saturating (the map's epoch moved).
     pub(super) fn shift_stamps(&mut self, by: i64) {
         for s in [&mut self.last_update, &mut self.created, &mut self.person_seen] {
@@ -257,7 +283,9 @@ impl Voxel {
         let i16_at = |i: usize| i16::from_le_bytes(b[i..i + 2].try_into().expect("2 bytes"));
         let i32_at = |i: usize| MapStamp(i32::from_le_bytes(b[i..i + 4].try_into().expect("4 bytes")));
         let (person_hits, flags) = (b[10], b[11]);
-        if flags & LEADING_MASK >= NUM_CLASSES as u8 || flags & !(LEADING_MASK | INTERACTED | PERSON_SEEN) != 0 {
+        if flags & LEADING_MASK >= NUM_CLASSES as u8
+            || flags & !(LEADING_MASK | INTERACTED | PERSON_SEEN | FLAT_MASK) != 0
+        {
             return Err(format!("flags {flags:#010b} name no class or unknown bits"));
         }
         let v = Self {
@@ -504,9 +532,28 @@ mod tests {
                 if i % 7 == 3 {
                     v.mark_interacted();
                 }
+                if i % 5 == 2 {
+                    v.add_flat_face();
+                }
             }
             prop_assert_eq!(Voxel::from_record(&v.to_record(), &m).unwrap(), v);
         }
+    }
+
+    #[test]
+    fn a_flat_face_counts_from_its_second_frame_and_keeps_the_class() {
+        let mut v = Voxel::unobserved(MapStamp(0));
+        v.fuse_class(&[0.8, 0.1, 0.1], &SensorModel::default());
+        v.add_flat_face();
+        assert!(!v.on_flat_face(), "one frame");
+        v.add_flat_face();
+        assert!(v.on_flat_face());
+        for _ in 0..10 {
+            v.add_flat_face();
+        }
+        assert_eq!(v.flat_face_frames(), 3, "saturates in its two bits");
+        assert_eq!(v.class(), SemanticClass::Plant);
+        assert!(!v.interacted() && v.person_seen().is_none());
     }
 
     #[test]

@@ -99,7 +99,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             stamp: i as f64,
             people: None,
         };
-        map.integrate(&refiner.observe(kf)?)?;
+        map.integrate(&refiner.observe(kf)?.0)?;
     }
     let mut voxels = 0;
     let replay = time_ms(10, || {
