@@ -62,7 +62,9 @@ pub struct GuardConfig {
     pub max_outside_change: f64,
     /// Largest share of the outside pixels known not to be plant whatever
     /// they look like (flat faces, detected people) that a new row may
-    /// turn into plant: these are the real obstacles a looser row would free.
+    /// turn into plant. The veto already keeps those pixels artificial; a
+    /// row that claims them claims what looks like them where no veto
+    /// reaches (beyond its range, the rims of faces seen edge-on).
     pub max_known_change: f64,
     /// Try narrowing the row (a `min_cos` threshold) before rejecting it.
     pub narrow: bool,

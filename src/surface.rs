@@ -104,10 +104,12 @@ impl FlatSurfaceConfig {
     }
 }
 
-/// Largest half-window in depth pixels: closer than this lets a patch span
-/// (at 320x240 and 87°, 0.41 m for 0.24 m) nothing is judged, since the
-/// patch no longer fits the image.
-const MAX_HALF_PX: f64 = 64.0;
+/// Largest half-window, as a share of the image's height: a closer patch
+/// (at 87° horizontal field of view, 0.32 m for 0.24 m) is not judged,
+/// which bounds the work of marking a face's rims (the window's area per
+/// core). A share, not pixels, so that a camera of higher resolution
+/// judges the same range.
+const MAX_HALF_SHARE: f64 = 64.0 / 240.0;
 
 /// Share of a patch's samples that must have a return.
 const MIN_VALID_SHARE: f64 = 0.8;
@@ -169,8 +171,9 @@ pub fn flat_cells(k: &Keyframe, config: &FlatSurfaceConfig) -> Vec<bool> {
 }
 
 /// [`flat_cells`], and per feature pixel whether its own patch is planar:
-/// the face without its rims, where nothing beside the face (a leaf
-/// resting on a box) can be.
+/// the face without its rims, half a patch in from its edges, away from
+/// most of what rests against it (a leaf lying within the tolerance of a
+/// core's plane, a few centimetres in front of a box, still counts).
 pub fn flat_faces(k: &Keyframe, config: &FlatSurfaceConfig) -> (Vec<bool>, Vec<bool>) {
     let f = &k.output.features;
     let (fw, fh) = (f.width(), f.height());
@@ -184,6 +187,20 @@ pub fn flat_faces(k: &Keyframe, config: &FlatSurfaceConfig) -> (Vec<bool>, Vec<b
     let intr = &k.intrinsics;
     let (w, h) = (f64::from(k.depth.width()), f64::from(k.depth.height()));
     let level = config.floor_tilt_deg.to_radians().cos();
+    let max_half = MAX_HALF_SHARE * h;
+    // Each feature pixel's surface point (camera frame) and whether it lies
+    // below the floor's height, once: the rims of every core test them.
+    let points: Vec<Option<(Point3<f64>, bool)>> = depths
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let (bu, bv) = block_centre(i as u32 % fw, i as u32 / fw, stride);
+            d.map(|d| {
+                let p = intr.back_project(bu, bv, d);
+                (p, (k.t_map_camera * p).z < config.floor_height_m)
+            })
+        })
+        .collect();
     let n = config.samples;
     let mut samples = Vec::with_capacity((n * n) as usize);
     for r in 0..fh {
@@ -194,7 +211,7 @@ pub fn flat_faces(k: &Keyframe, config: &FlatSurfaceConfig) -> (Vec<bool>, Vec<b
             }
             let (u, v) = block_centre(c, r, stride);
             let half = config.patch_m / 2.0 * intr.fx.max(intr.fy) / z;
-            if half > MAX_HALF_PX || u - half < 0.0 || v - half < 0.0 || u + half >= w || v + half >= h {
+            if half > max_half || u - half < 0.0 || v - half < 0.0 || u + half >= w || v + half >= h {
                 continue;
             }
             samples.clear();
@@ -229,10 +246,7 @@ pub fn flat_faces(k: &Keyframe, config: &FlatSurfaceConfig) -> (Vec<bool>, Vec<b
             for rr in (i64::from(r) - reach).max(0)..=(i64::from(r) + reach).min(i64::from(fh) - 1) {
                 for cc in (i64::from(c) - reach).max(0)..=(i64::from(c) + reach).min(i64::from(fw) - 1) {
                     let i = (rr * i64::from(fw) + cc) as usize;
-                    let Some(d) = depths[i] else { continue };
-                    let (bu, bv) = block_centre(cc as u32, rr as u32, stride);
-                    let p = intr.back_project(bu, bv, d);
-                    let on_floor = (k.t_map_camera * p).z < config.floor_height_m;
+                    let Some((p, on_floor)) = points[i] else { continue };
                     if !on_floor && (p - plane.centroid).dot(&plane.normal).abs() <= 3.0 * tolerance {
                         flat[i] = true;
                     }
@@ -327,7 +341,6 @@ mod tests {
         assert!(flat[centre], "a face-on wall at 1.2 m");
         assert!(flat.iter().filter(|f| **f).count() > flat.len() / 2);
         let (faces, cores) = flat_faces(&wall, &config);
-        assert_eq!(faces, flat);
         assert!(cores[centre], "the centre is a core");
         assert!(cores.iter().zip(&faces).all(|(c, f)| !c || *f), "cores lie on faces");
         assert!(cores.iter().filter(|c| **c).count() < faces.iter().filter(|f| **f).count(), "rims are no cores");

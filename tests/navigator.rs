@@ -424,8 +424,13 @@ fn leaves_with_a_flat_face_block_as_a_flat_face_and_are_never_named() {
     let [NavEvent::Stuck(stuck)] = planned.events.as_slice() else { panic!("{:?}", planned.events) };
     let flat = stuck.causes.iter().filter(|c| matches!(c, BlockingCause::FlatFace { .. })).count();
     assert!(2 * flat > stuck.causes.len(), "{:?}", stuck.causes);
-    for p in stuck.touch_points() {
-        let (i, j) = g.world_to_cell(p[0], p[1]).unwrap();
-        assert_eq!(layer.explain_cell(nav.voxel_map(), &g, i, j).flat_face, 0, "{p:?}: a flat face is named to touch");
-    }
+    // A hand on the face teaches nothing: its pixels are known not plant.
+    let events = s.touch(&mut nav, 5.0 * DT);
+    assert!(
+        events.iter().any(|e| matches!(e, NavEvent::TouchIgnored { reason: TouchIgnoredReason::LooksLikeObject, .. })),
+        "{:?}",
+        kinds(&events)
+    );
+    assert_eq!(nav.refiner().unwrap().head().imprinted_rows(), 0);
+    assert!(lethal(&nav, LEAVES.0, LEAVES.1));
 }
