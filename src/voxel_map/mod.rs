@@ -24,7 +24,7 @@ pub use key::{KEY_LIMIT, VoxelKey};
 pub use parry3d_f64::bounding_volume::Aabb;
 pub use persist::{MAX_SAVED_VOXELS, MapFileError};
 pub use raycast::{SegmentWalk, for_each_voxel_on_segment, for_each_voxel_on_segment_in_blocks};
-pub use voxel::{FLAT_FACE_FRAMES, LOG_LIMIT, MapStamp, SensorModel, Voxel, logit, sigmoid};
+pub use voxel::{FLAT_FACE_FRAMES, FLAT_FACE_MAX, LOG_LIMIT, MapStamp, SensorModel, Voxel, logit, sigmoid};
 
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::query::PointQuery;
@@ -325,7 +325,7 @@ impl VoxelMap {
         let mut became = 0;
         for key in keys {
             // Only a count that still moves changes the column.
-            if self.get(key).is_some_and(|v| v.flat_face_frames() < 3)
+            if self.get(key).is_some_and(|v| v.flat_face_frames() < FLAT_FACE_MAX)
                 && let Some(v) = self.get_mut(key)
             {
                 let was = v.on_flat_face();

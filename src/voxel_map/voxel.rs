@@ -141,6 +141,9 @@ const PERSON_SEEN: u8 = 1 << 3;
 const FLAT_SHIFT: u8 = 4;
 const FLAT_MASK: u8 = 0b11 << FLAT_SHIFT;
 
+/// The most frames the count holds (its two bits full).
+pub const FLAT_FACE_MAX: u8 = FLAT_MASK >> FLAT_SHIFT;
+
 /// Frames that must have seen a flat face in a voxel before it counts as
 /// one: a single frame's chance arrangement of leaves does not.
 pub const FLAT_FACE_FRAMES: u8 = 2;
@@ -240,14 +243,14 @@ impl Voxel {
         self.flat_face_frames() >= FLAT_FACE_FRAMES
     }
 
-    /// Frames that saw a flat face here, up to 3.
+    /// Frames that saw a flat face here, up to [`FLAT_FACE_MAX`].
     pub fn flat_face_frames(&self) -> u8 {
         (self.flags & FLAT_MASK) >> FLAT_SHIFT
     }
 
     /// Counts one more frame that saw a flat face here.
     pub fn add_flat_face(&mut self) {
-        let n = ((self.flags & FLAT_MASK) >> FLAT_SHIFT).saturating_add(1).min(3);
+        let n = (self.flat_face_frames() + 1).min(FLAT_FACE_MAX);
         self.flags = (self.flags & !FLAT_MASK) | (n << FLAT_SHIFT);
     }
 
@@ -552,6 +555,7 @@ mod tests {
             v.add_flat_face();
         }
         assert_eq!(v.flat_face_frames(), 3, "saturates in its two bits");
+        assert_eq!(FLAT_FACE_MAX, 3);
         assert_eq!(v.class(), SemanticClass::Plant);
         assert!(!v.interacted() && v.person_seen().is_none());
     }
