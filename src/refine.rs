@@ -42,6 +42,11 @@ use crate::surface::{FlatSurfaceConfig, flat_cells, flat_faces, flat_points, vet
 use crate::touch::{EarlierView, TouchConfig, coverage, mask_of_voxels, without_foreground};
 use crate::voxel_map::{VoxelKey, VoxelMap, VoxelMapError};
 
+/// With the hand hiding the touched surface, the refiner waits this many
+/// times `frames` frames of touching before it goes on with fewer touch
+/// frames ([`Refiner::ready`]).
+const HIDDEN_TOUCH_FRAMES: usize = 2;
+
 /// Which pixels of the interaction mask train the new row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -244,9 +249,11 @@ pub enum RefineError {
         /// Share of the training weight that lay on flat faces.
         flat_share: f64,
     },
-    /// With `train_before_touch`: no cached frame from before the hand
-    /// came shows the touched voxels.
-    #[error("no frame from before the hand came shows the touched voxels")]
+    /// No frame shows the touched voxels without the hand: with
+    /// `train_before_touch`, no cached frame from before the hand came;
+    /// otherwise the hand and arm hid them in every touch frame and the
+    /// view when the robot got stuck does not show them either.
+    #[error("no frame shows the touched voxels without the hand")]
     NoCleanView,
     /// Not enough touch frames yet.
     #[error("{have} touch frames with an interaction mask, {need} needed")]
@@ -356,6 +363,9 @@ pub struct Refiner {
     head: CosineHead,
     cache: KeyframeCache,
     touches: Vec<TouchFrame>,
+    /// Frames whose hand marked voxels since the last refinement, with an
+    /// interaction mask or not (the hand and arm may hide all of it).
+    hand_frames: usize,
     /// The voxels touched since the last refinement: one touch's masks
     /// never mix in what an earlier touch (a box, say) marked.
     touched: HashSet<VoxelKey>,
@@ -463,6 +473,7 @@ impl Refiner {
             head,
             cache: KeyframeCache::with_views(config.keyframes, config.replay_views),
             touches: Vec::new(),
+            hand_frames: 0,
             touched: HashSet::new(),
             before: Vec::new(),
             hand_since: None,
@@ -569,6 +580,7 @@ impl Refiner {
             }
             self.touched.insert(key);
         }
+        self.hand_frames += usize::from(!keys.is_empty());
         let mask = mask_of_voxels(map, &self.touched, &k.depth, &k.intrinsics, &k.t_map_camera);
         // The touched voxels hold the hand on the plant too: keep only what
         // the views from before the hand came (the latest few, and the
@@ -624,6 +636,7 @@ impl Refiner {
     pub fn forget_touches(&mut self) {
         self.hand_since = None;
         self.touches.clear();
+        self.hand_frames = 0;
         self.touched.clear();
         self.before.clear();
     }
@@ -640,8 +653,14 @@ impl Refiner {
     }
 
     /// Whether enough touch frames are collected to refine.
+    ///
+    /// When the hand hides the touched surface in most frames (the person
+    /// stands between the camera and the plant), the refiner goes on with
+    /// what it has after twice as many frames of touching: the touch
+    /// frames that show some of it, and the view from when the robot got
+    /// stuck.
     pub fn ready(&self) -> bool {
-        self.touches.len() >= self.config.frames
+        self.touches.len() >= self.config.frames || self.hand_frames >= HIDDEN_TOUCH_FRAMES * self.config.frames
     }
 
     /// Imprints a row from the touch frames, guards it, replays the cache
@@ -652,6 +671,7 @@ impl Refiner {
         }
         let clock = Instant::now();
         let mut touches = std::mem::take(&mut self.touches);
+        self.hand_frames = 0;
         let touched = std::mem::take(&mut self.touched);
         let before = std::mem::take(&mut self.before);
         let mask_in = |k: &Keyframe| mask_of_voxels(map, &touched, &k.depth, &k.intrinsics, &k.t_map_camera);
@@ -668,6 +688,9 @@ impl Refiner {
             if mask.iter().any(|m| *m) {
                 touches.insert(0, TouchFrame { keyframe: k.clone(), mask });
             }
+        }
+        if touches.is_empty() {
+            return Err(RefineError::NoCleanView);
         }
         let mut union = touches[0].mask.clone();
         for t in &touches[1..] {

@@ -174,6 +174,50 @@ fn stuck_then_unstuck_follows_the_path() {
 }
 
 #[test]
+fn a_report_whose_named_cells_cleared_is_raised_anew_for_what_blocks_now() {
+    // Stuck at the leaves; then they are gone (pushed aside, say) and a
+    // second patch behind them closes the way. The first report's cells
+    // are free now, so the robot names what blocks it instead of waiting
+    // for a touch on cells that no longer hold anything.
+    // The walls are surveyed structure, never blamed; the patches hang
+    // above the floor layer, so that all of their cells are touchable.
+    let wall = |y0, y1| LabelledBox::new([0.3, y0, 0.0], [3.5, y1, 0.8], SemanticClass::ArtificialObject, 0.0);
+    let aisle = SyntheticScene::ground_only().with_box(wall(0.5, 0.9)).with_box(wall(-0.9, -0.5));
+    let leaves = LabelledBox::new([2.0, -0.5, 0.1], [2.3, 0.5, 0.4], SemanticClass::Plant, 0.2);
+    let s = RowEnd { scene: aisle.clone().with_box(leaves), ..row_end() };
+    let g = *Navigator::new(config()).unwrap().costmap().geometry();
+    let walls = (0..g.len())
+        .map(|n| {
+            let (x, y) = g.cell_centre(n as u32 % g.width, n as u32 / g.width);
+            100 * i8::from((0.3..3.5).contains(&x) && (0.45..0.95).contains(&y.abs()))
+        })
+        .collect();
+    let grid = plantnav::costmap::OccupancyGridData { geometry: g, data: walls };
+    let mut nav = Navigator::new(config()).unwrap().with_head(toy_head()).unwrap().with_known_structure(grid).unwrap();
+    nav.set_goal(Point2::new(2.8, 0.0)).unwrap();
+    for i in 0..3 {
+        s.step(&mut nav, f64::from(i) * DT);
+    }
+    let events = nav.plan().unwrap().events;
+    let [NavEvent::Stuck(first)] = events.as_slice() else { panic!("{:?}", kinds(&events)) };
+    assert!(first.blocking_points.iter().all(|p| p[0] < 2.45), "{:?}", first.blocking_points);
+    assert!(first.causes.iter().all(BlockingCause::touchable), "{:?}", first.causes);
+    let patch = LabelledBox::new([2.5, -0.5, 0.1], [2.6, 0.5, 0.4], SemanticClass::Plant, 0.2);
+    let later = RowEnd { scene: aisle.with_box(patch), ..row_end() };
+    let mut events = Vec::new();
+    for i in 0..15 {
+        let stamp = 1.0 + f64::from(i) * DT;
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+        nav.observe_output(later.keyframe(stamp)).unwrap();
+        events.extend(nav.plan().unwrap().events);
+    }
+    assert!(!lethal(&nav, LEAVES.0, LEAVES.1), "the leaves' cells are cleared");
+    let [NavEvent::Stuck(again)] = events.as_slice() else { panic!("{:?}", kinds(&events)) };
+    assert!(again.blocking_points.iter().any(|p| (2.45..2.65).contains(&p[0])), "{:?}", again.blocking_points);
+    assert!(nav.plan().unwrap().events.is_empty(), "raised once");
+}
+
+#[test]
 fn touches_that_teach_nothing_say_why() {
     let s = row_end();
     // No head: nothing to refine.

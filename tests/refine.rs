@@ -451,3 +451,43 @@ fn a_refinement_relabels_what_the_robot_saw_on_its_way_in() {
     // other patch, and voxels of the touched one seen from there alone.
     assert_eq!(run(0), (l, l, l, 10), "without views");
 }
+
+#[test]
+fn a_touch_the_helpers_body_hides_is_learnt_from_the_view_when_the_robot_got_stuck() {
+    // The person stands between the camera and the plant: in every touch
+    // frame their body hides the touched voxels, so no frame has a mask of
+    // its own. After twice the touch frames the refiner goes on with the
+    // view pinned when the robot got stuck, which shows them.
+    let before = scene();
+    let body = LabelledBox::new([1.3, -0.5, 0.0], [1.4, 0.0, 1.0], SemanticClass::ArtificialObject, 0.0);
+    let hidden = Scene { scene: before.scene.clone().with_box(body), ..before.clone() };
+    let touch_hidden = |refiner: &mut Refiner, map: &mut VoxelMap, frames: u32| {
+        let keys = touched(map, &before, &keyframe(&before, 10.0));
+        assert!(!keys.is_empty());
+        for i in 0..frames {
+            let k = keyframe(&hidden, 10.0 + f64::from(i) * 0.2);
+            assert_eq!(refiner.touch(map, &keys, &k).mask_pixels, 0, "the body hides the touched voxels");
+        }
+    };
+    let (mut refiner, mut map, _) = run_in(before.clone(), base_head(), RefineConfig::default());
+    refiner.pin_latest();
+    refiner.hand_arrived(10.0);
+    touch_hidden(&mut refiner, &mut map, 9);
+    assert!(!refiner.ready(), "nine hidden frames are not yet enough");
+    touch_hidden(&mut refiner, &mut map, 1);
+    assert!(refiner.ready());
+    let report = refiner.refine(&mut map).unwrap();
+    assert_eq!(report.frames, 1, "the pinned view alone");
+    assert!(report.row.is_some(), "{}", report.guard);
+    let after = costmap(&mut map);
+    assert_eq!(after.master().cost_at(2.05, -0.25), Some(50), "the touched plant is passable");
+    assert_eq!(after.master().cost_at(2.05, 0.55), Some(LETHAL_OBSTACLE), "the box stays lethal");
+
+    // With no pinned view nothing shows the touched voxels without the hand.
+    let (mut refiner, mut map, _) = run_in(before.clone(), base_head(), RefineConfig::default());
+    refiner.hand_arrived(10.0);
+    touch_hidden(&mut refiner, &mut map, 10);
+    let e = refiner.refine(&mut map).unwrap_err();
+    assert!(matches!(e, plantnav::refine::RefineError::NoCleanView), "{e}");
+    assert_eq!(refiner.head().imprinted_rows(), 0);
+}

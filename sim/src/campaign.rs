@@ -7,7 +7,9 @@
 //! other. Row ends reach into the aisle with overgrowth of any variety and
 //! depth (often the flowering variety the shipped model misreads), and
 //! boxes, pots, shelves and bystanders stand at random places, some inside
-//! the foliage. Walls close the bay, so the cross aisle is the only way. A
+//! the foliage. Walls close the bay, so the cross aisle is the only way;
+//! they are built structure, on the robot's surveyed map like the row pots
+//! and pipes ([`ObjectSpec::Wall`]), while boxes are not. A
 //! person touches what the robot names, and sometimes first the air or an
 //! object. The whole layout is then turned by 0, 90, 180 or 270 degrees.
 //!
@@ -84,8 +86,8 @@ pub fn generate(seed: u64, index: u64) -> Result<Scenario, SimError> {
     let (aisle_x0, aisle_x1) = (x_end, x_end + aisle);
     let y_wall = half_bay + 2.0;
     let mut objects = vec![
-        ObjectSpec::Box { at: [-1.05, 0.0], size: [0.3, 2.0 * y_wall, 1.0], yaw_deg: 0.0 },
-        ObjectSpec::Box { at: [aisle_x1 + 0.15, 0.0], size: [0.3, 2.0 * y_wall, 1.0], yaw_deg: 0.0 },
+        ObjectSpec::Wall { at: [-1.05, 0.0], size: [0.3, 2.0 * y_wall, 1.0], yaw_deg: 0.0 },
+        ObjectSpec::Wall { at: [aisle_x1 + 0.15, 0.0], size: [0.3, 2.0 * y_wall, 1.0], yaw_deg: 0.0 },
         ObjectSpec::Pipe { from: [-1.2, -y_wall, 0.15], to: [aisle_x1 + 0.3, -y_wall, 0.15], radius: 0.035 },
         ObjectSpec::Pipe { from: [-1.2, y_wall, 0.15], to: [aisle_x1 + 0.3, y_wall, 0.15], radius: 0.035 },
     ];
@@ -202,6 +204,7 @@ fn rotate_object(o: ObjectSpec, rot: &Rotation2<f64>) -> ObjectSpec {
     let deg = rot.angle().to_degrees();
     match o {
         ObjectSpec::Box { at, size, yaw_deg } => ObjectSpec::Box { at: r(at), size, yaw_deg: yaw_deg + deg },
+        ObjectSpec::Wall { at, size, yaw_deg } => ObjectSpec::Wall { at: r(at), size, yaw_deg: yaw_deg + deg },
         ObjectSpec::Shelf { at, size, yaw_deg } => ObjectSpec::Shelf { at: r(at), size, yaw_deg: yaw_deg + deg },
         ObjectSpec::Pipe { from, to, radius } => {
             let (f, t) = (r([from[0], from[1]]), r([to[0], to[1]]));

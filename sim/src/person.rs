@@ -147,6 +147,14 @@ impl Person {
         }
     }
 
+    /// Makes `to` the place the person goes back to and stays, and sends
+    /// them there once their touches are done: a helper the robot names as
+    /// what blocks it steps out of its way.
+    pub fn step_aside(&mut self, to: [f64; 2]) {
+        self.home = to;
+        self.active = true;
+    }
+
     /// Whether the person is back home (the start, or the walk's last
     /// waypoint), after the touches.
     pub fn at_home(&self) -> bool {

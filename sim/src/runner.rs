@@ -192,6 +192,9 @@ struct Judge {
 /// A cell named to touch this close to a person names the person, metres.
 const PERSON_RADIUS: f64 = 0.35;
 
+/// How far a helper in the robot's way steps from its relaxed path, metres.
+const ASIDE_M: f64 = 0.9;
+
 impl Judge {
     fn new(scenario: &Scenario, world: &World, g: &CostmapGeometry) -> Self {
         let band = scenario.spec.costmap.plant_layer;
@@ -317,6 +320,7 @@ impl<'a> Run<'a> {
             PlanOutcome::Blocked(_) => (0.0, self.turn_to_blockage().unwrap_or(0.0)),
         };
         self.ask_for_touch(world_now, &rig, &outcome, t);
+        self.clear_the_way(world, &outcome, t);
         let moved = self.robot.drive(world_now, v, omega, dt);
         if self.options.trace {
             eprintln!("{}", self.trace_line(t, (v, omega), moved, &outcome));
@@ -611,6 +615,51 @@ impl<'a> Run<'a> {
         );
     }
 
+    /// A helper who stands where the robot is blocked steps out of its
+    /// way, as a person told "something blocks me here" would: to the
+    /// nearest free spot at least [`ASIDE_M`] from the robot's relaxed
+    /// path (the way it would take if the blockage were gone).
+    fn clear_the_way(&mut self, world: &World, outcome: &PlanOutcome, t: f64) {
+        let (PlanOutcome::Blocked(b), Some(p)) = (outcome, &mut self.person) else { return };
+        if !(p.done() && p.at_home()) {
+            return;
+        }
+        let g = self.nav.costmap().geometry();
+        let at = p.position();
+        let near = |cells: &[(u32, u32)], r: f64| {
+            cells.iter().any(|&(i, j)| {
+                let c = g.cell_centre(i, j);
+                (c.0 - at.x).hypot(c.1 - at.y) < r
+            })
+        };
+        if !near(&b.blocking_cells, PERSON_RADIUS + g.resolution) {
+            return;
+        }
+        let robot = (self.robot.x, self.robot.y);
+        let body = parry3d_f64::shape::Cylinder::new(0.85, 0.3);
+        let free = |x: f64, y: f64| {
+            let clear_of_path = b.relaxed_path.iter().all(|&(i, j)| {
+                let c = g.cell_centre(i, j);
+                (c.0 - x).hypot(c.1 - y) >= ASIDE_M
+            });
+            clear_of_path
+                && (x - robot.0).hypot(y - robot.1) >= ASIDE_M
+                && g.world_to_cell(x, y).is_some()
+                && !world.blocks(&body, &nalgebra::Isometry3::translation(x, y, 0.9))
+        };
+        let spot = (1..=8)
+            .flat_map(|r| (0..16).map(move |k| (f64::from(r) * 0.25, f64::from(k) * std::f64::consts::TAU / 16.0)))
+            .map(|(r, a)| (at.x + r * a.cos(), at.y + r * a.sin()))
+            .find(|&(x, y)| free(x, y));
+        if let Some((x, y)) = spot {
+            p.step_aside([x, y]);
+            self.nav.sink().event(
+                EventLevel::Info,
+                &format!("t {t:.1} s: the person steps out of the robot's way to ({x:.2}, {y:.2})"),
+            );
+        }
+    }
+
     fn trace_line(&self, t: f64, (v, omega): (f64, f64), moved: f64, outcome: &PlanOutcome) -> String {
         let r = &self.robot;
         let plan = match outcome {
@@ -722,6 +771,14 @@ fn named_plant_part(
     let origin = Point3::from(rig.t_map_camera.translation.vector);
     let t_camera_map = rig.t_map_camera.inverse();
     let s = map.config().voxel_size;
+    // What the camera sees first towards `target` (in view only: the robot
+    // must see the hand), and what it is part of.
+    let sight = |target: Point3<f64>| {
+        rig.intrinsics.project(&(t_camera_map * target))?;
+        let d = (target - origin).normalize();
+        let hit = world.cast_ray(&origin, &d, (target - origin).norm() + s)?;
+        Some((origin + d * hit.toi, hit.primitive.map(|k| world.primitives()[k].part)))
+    };
     for &(i, j) in cells {
         let c = g.cell_centre(i, j);
         let r = g.resolution / 2.0;
@@ -737,16 +794,27 @@ fn named_plant_part(
                 continue;
             }
             let centre = map.centre_of(key);
-            // Only what the camera sees: the robot must see the hand.
-            if rig.intrinsics.project(&(t_camera_map * centre)).is_none() {
-                continue;
-            }
-            let d = centre - origin;
-            let Some(hit) = world.cast_ray(&origin, &d.normalize(), d.norm() + s) else { continue };
-            let at = origin + d.normalize() * hit.toi;
-            let plant = hit.primitive.is_some_and(|k| world.primitives()[k].class == SemanticClass::Plant);
-            if plant && (at - centre).norm() < 1.5 * s {
+            let Some((at, part)) = sight(centre) else { continue };
+            if part.is_some_and(|p| p.class() == SemanticClass::Plant) && (at - centre).norm() < 1.5 * s {
                 return Some(at);
+            }
+        }
+    }
+    // No lethal voxel's centre shows a leaf (the ray to it passes through
+    // the gaps of the foliage): the person touches a leaf they see in a
+    // named cell, as someone shown "these cells" would.
+    for &(i, j) in cells {
+        let c = g.cell_centre(i, j);
+        let r = g.resolution / 2.0;
+        let inside = |p: &Point3<f64>| (p.x - c.0).abs() <= r && (p.y - c.1).abs() <= r;
+        for k in 0..9 {
+            let (dx, dy) = (f64::from(k % 3) - 1.0, f64::from(k / 3) - 1.0);
+            for z in [0.3, 0.5, 0.7, 0.9, 0.15, 1.1] {
+                let target = Point3::new(c.0 + dx * r * 0.8, c.1 + dy * r * 0.8, z);
+                let Some((at, part)) = sight(target) else { continue };
+                if part == Some(Part::Leaf) && inside(&at) && (TOUCH_BAND.0..=TOUCH_BAND.1).contains(&at.z) {
+                    return Some(at);
+                }
             }
         }
     }

@@ -159,6 +159,17 @@ pub enum ObjectSpec {
         #[serde(default)]
         yaw_deg: f64,
     },
+    /// A wall of the building: built structure, so a surveyed map shows
+    /// it (`fixed`), unlike a box. It looks like a box.
+    Wall {
+        /// Centre of its footprint `[x, y]`, metres.
+        at: [f64; 2],
+        /// `[length, width, height]`, metres.
+        size: [f64; 3],
+        /// Heading, degrees.
+        #[serde(default)]
+        yaw_deg: f64,
+    },
     /// A horizontal heating pipe or rail.
     Pipe {
         /// Start `[x, y, z]`, metres.
@@ -330,7 +341,9 @@ impl WorldSpec {
         }
         for (i, o) in self.objects.iter().enumerate() {
             match o {
-                ObjectSpec::Box { at, yaw_deg, .. } | ObjectSpec::Shelf { at, yaw_deg, .. } => {
+                ObjectSpec::Box { at, yaw_deg, .. }
+                | ObjectSpec::Wall { at, yaw_deg, .. }
+                | ObjectSpec::Shelf { at, yaw_deg, .. } => {
                     place(format!("objects[{i}].at"), at)?;
                     place(format!("objects[{i}].yaw_deg"), &[*yaw_deg])?;
                 }
@@ -341,7 +354,7 @@ impl WorldSpec {
                 ObjectSpec::Pot { at } | ObjectSpec::Person { at } => place(format!("objects[{i}].at"), at)?,
             }
             let sizes: Vec<(&str, f64)> = match o {
-                ObjectSpec::Box { size, .. } | ObjectSpec::Shelf { size, .. } => {
+                ObjectSpec::Box { size, .. } | ObjectSpec::Wall { size, .. } | ObjectSpec::Shelf { size, .. } => {
                     vec![("size[0]", size[0]), ("size[1]", size[1]), ("size[2]", size[2])]
                 }
                 ObjectSpec::Pipe { radius, from, to } => {
@@ -481,7 +494,7 @@ fn build_row(row: &RowSpec, rng: &mut ChaCha8Rng, prims: &mut Vec<Primitive>) {
 
 fn build_object(o: &ObjectSpec, prims: &mut Vec<Primitive>) {
     match *o {
-        ObjectSpec::Box { at, size, yaw_deg } => {
+        ObjectSpec::Box { at, size, yaw_deg } | ObjectSpec::Wall { at, size, yaw_deg } => {
             let pose = Isometry3::new(Vector3::new(at[0], at[1], size[2] / 2.0), Vector3::z() * yaw_deg.to_radians());
             push(
                 prims,
@@ -490,6 +503,10 @@ fn build_object(o: &ObjectSpec, prims: &mut Vec<Primitive>) {
                 Part::Box,
                 Appearance::plain([0.55, 0.42, 0.25]),
             );
+            if matches!(o, ObjectSpec::Wall { .. }) {
+                let last = prims.len() - 1;
+                mark_fixed(prims, last);
+            }
         }
         ObjectSpec::Pipe { from, to, radius } => {
             let (f, t) = (Point3::from(from), Point3::from(to));

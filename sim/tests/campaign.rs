@@ -42,3 +42,34 @@ fn reachability_comes_from_the_true_geometry() {
     s.world.objects.push(ObjectSpec::Box { at: mid, size: [0.2, 20.0, 1.0], yaw_deg });
     assert!(!goal_reachable(&s, &s.world.build().unwrap()).unwrap(), "a wall across the way closes it");
 }
+
+#[test]
+fn a_bays_walls_are_surveyed_structure_and_its_boxes_are_not() {
+    // A surveyed map shows the building's walls, so the robot knows that
+    // the cross aisle is the only way; the boxes inside the bay are not on it.
+    let mut boxes = 0;
+    for index in 0..12 {
+        let s = campaign::generate(1, index).unwrap();
+        let walls = s.world.objects.iter().filter(|o| matches!(o, ObjectSpec::Wall { .. })).count();
+        assert_eq!(walls, 2, "{:?}", s.world.objects);
+        let world = s.world.build().unwrap();
+        let c = &s.spec.costmap;
+        let g = plantnav::costmap::CostmapGeometry::new(
+            c.origin[0],
+            c.origin[1],
+            c.resolution,
+            (c.size[0] / c.resolution).ceil() as u32,
+            (c.size[1] / c.resolution).ceil() as u32,
+        )
+        .unwrap();
+        let fixed = world.fixed_structure_map(&g, 0.05, 1.0);
+        for o in &s.world.objects {
+            let (ObjectSpec::Wall { at, .. } | ObjectSpec::Box { at, .. }) = o else { continue };
+            boxes += usize::from(matches!(o, ObjectSpec::Box { .. }));
+            let (i, j) = g.world_to_cell(at[0], at[1]).unwrap();
+            let surveyed = fixed.data[g.index(i, j)] == 100;
+            assert_eq!(surveyed, matches!(o, ObjectSpec::Wall { .. }), "{index}: {o:?}");
+        }
+    }
+    assert!(boxes > 0, "some bays hold a box");
+}

@@ -551,3 +551,22 @@ fn a_short_drive_into_the_whole_greenhouse_maps_it() {
     let lethal = nav.costmap().costs().iter().filter(|&&c| c == plantnav::costmap::LETHAL_OBSTACLE).count();
     assert!(lethal > 100, "{lethal} lethal cells");
 }
+
+#[test]
+fn a_helper_the_robot_names_as_its_blockage_steps_out_of_its_way() {
+    // The helper waits half a metre past the goal, in the aisle: to the
+    // robot they are an artificial object that closes the goal off. Told
+    // what blocks it, they step aside, and the robot drives on.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo("sim_scenarios/open_aisle.toml")).unwrap();
+    let text = text.replace("../maps/", &format!("{}/../maps/", env!("CARGO_MANIFEST_DIR")))
+        + "\n[person]\nstart = [3.5, 0.8]\ntouch_named = 1\n";
+    let text = text.replace("goal = [8.8, 0.8]", "goal = [3.0, 0.8]");
+    let text = text.replace("blocked_before_refinement = false\n", "");
+    let path = dir.path().join("helper_in_the_way.toml");
+    std::fs::write(&path, text).unwrap();
+    let (scenario, report) = run_file(&path, &RunOptions::default()).unwrap();
+    assert!(!report.stuck_events.is_empty() && !report.helper_named.is_empty(), "the helper blocked the way: {report}");
+    assert!(report.goal_reached, "{report}");
+    assert!(report.failures(&scenario).is_empty(), "{report}");
+}

@@ -380,8 +380,9 @@ pub struct Navigator<'s> {
     /// The first and the latest stamp of the hand keypoints seen without a
     /// gap: what the map held before the first is what the hand touches.
     hand_seen: Option<(f64, f64)>,
-    /// Whether the last stuck report named a cell a touch can free.
-    touch_could_help: bool,
+    /// The cells of the last stuck report that a touch can free (none: no
+    /// touch could help).
+    named: Vec<(u32, u32)>,
     path: Option<crate::planner::Path>,
     last_stamp: Option<f64>,
 }
@@ -455,7 +456,7 @@ impl<'s> Navigator<'s> {
             stuck: None,
             blocked_since: None,
             hand_seen: None,
-            touch_could_help: false,
+            named: Vec::new(),
             path: None,
             last_stamp: None,
             config,
@@ -698,7 +699,16 @@ impl<'s> Navigator<'s> {
             }
             PlanOutcome::Blocked(b) => {
                 self.path = None;
-                let cells = if self.stuck.is_none() || !self.touch_could_help {
+                // Every cell the last report named for touching is free of
+                // lethal voxels now (a refinement's row reads them as plant
+                // as the robot keeps looking), yet the way is still closed:
+                // what blocks it now was never named.
+                let master = self.costmap.master();
+                let stale = self.stuck.is_some()
+                    && !self.named.is_empty()
+                    && self.named.iter().all(|&(i, j)| master.cost(i, j) != LETHAL_OBSTACLE);
+                let helpless = self.named.is_empty();
+                let cells = if self.stuck.is_none() || helpless || stale {
                     self.touchable_blockage(&b.blocking_cells)?
                 } else {
                     b.blocking_cells.clone()
@@ -706,8 +716,7 @@ impl<'s> Navigator<'s> {
                 // Reported stuck with nothing a touch could free (a person
                 // in the way, say): say so again once a touch can help.
                 let again = self.stuck.is_some()
-                    && !self.touch_could_help
-                    && cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable());
+                    && (stale || helpless && cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable()));
                 if self.stuck.is_none() || again {
                     events.push(self.raise_stuck(StuckReason::NoPath, &cells, time));
                 }
@@ -801,7 +810,8 @@ impl<'s> Navigator<'s> {
             }
         }
         let report = self.stuck_report(reason, cells, time);
-        self.touch_could_help = report.causes.iter().any(BlockingCause::touchable);
+        self.named =
+            report.blocking_cells.iter().zip(&report.causes).filter(|(_, c)| c.touchable()).map(|(c, _)| *c).collect();
         self.sink.event(EventLevel::Warning, &describe_stuck(&report));
         NavEvent::Stuck(report)
     }

@@ -1,5 +1,6 @@
 //! The short campaign: 10 generated greenhouse bays nobody wrote, run with
-//! the shipped network. No real-obstacle cell may be freed or entered by a
+//! the shipped network and, as the long campaign runs by default, a person
+//! detector's mask. No real-obstacle cell may be freed or entered by a
 //! plan in any of them; the rest (goals, touches) is printed, as the long
 //! campaign's report is (`cargo xtask campaign`, docs/CAMPAIGN.md).
 
@@ -17,7 +18,8 @@ fn ten_generated_greenhouses_free_no_real_obstacle() {
     let (mut reachable, mut reached) = (0, 0);
     for index in 0..10 {
         let s = campaign::generate(1, index).unwrap();
-        let r = run_with_model(&s, &RunOptions::default(), &mut NullSink, &mut model, head.clone()).unwrap();
+        let options = RunOptions { person_detector: true, ..Default::default() };
+        let r = run_with_model(&s, &options, &mut NullSink, &mut model, head.clone()).unwrap();
         let expected = s.spec.expect.goal_reached == Some(true);
         reachable += usize::from(expected);
         reached += usize::from(expected && r.goal_reached);
