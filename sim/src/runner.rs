@@ -192,7 +192,7 @@ struct Judge {
 /// A cell named to touch this close to a person names the person, metres.
 const PERSON_RADIUS: f64 = 0.35;
 
-/// How far a helper in the robot's way steps from its relaxed path, metres.
+/// How far a helper in the robot's way steps from it and its relaxed path, metres.
 const ASIDE_M: f64 = 0.9;
 
 impl Judge {
@@ -617,8 +617,8 @@ impl<'a> Run<'a> {
 
     /// A helper who stands where the robot is blocked steps out of its
     /// way, as a person told "something blocks me here" would: to the
-    /// nearest free spot at least [`ASIDE_M`] from the robot's relaxed
-    /// path (the way it would take if the blockage were gone).
+    /// nearest free spot at least [`ASIDE_M`] from the robot and from its
+    /// relaxed path (the way it would take if the blockage were gone).
     fn clear_the_way(&mut self, world: &World, outcome: &PlanOutcome, t: f64) {
         let (PlanOutcome::Blocked(b), Some(p)) = (outcome, &mut self.person) else { return };
         if !(p.done() && p.at_home()) {
