@@ -324,13 +324,13 @@ fn no_progress_while_driving_is_stuck_and_waiting_is_not() {
     // Waiting (no speed) for 10 s: not stuck.
     for i in 0..50 {
         nav.set_base_pose(pose, f64::from(i) * DT).unwrap();
-        assert!(nav.check_progress(0.0).unwrap().is_none());
+        assert!(nav.check_progress(0.0, 0.0).unwrap().is_none());
     }
     // Driving without moving: stuck after 4 s, naming cells ahead.
     let mut raised = None;
     for i in 50..80 {
         nav.set_base_pose(pose, f64::from(i) * DT).unwrap();
-        if let Some(e) = nav.check_progress(0.3).unwrap() {
+        if let Some(e) = nav.check_progress(0.3, 0.0).unwrap() {
             raised.get_or_insert((i, e));
         }
     }
@@ -338,6 +338,28 @@ fn no_progress_while_driving_is_stuck_and_waiting_is_not() {
     assert_eq!(r.reason, StuckReason::NoProgress);
     assert!((70..=72).contains(&i), "after the 4 s allowance, at step {i}");
     assert_eq!(nav.stuck(), Some(StuckReason::NoProgress));
+}
+
+#[test]
+fn a_blocked_turn_on_the_spot_is_stuck_and_a_free_one_is_not() {
+    let s = row_end();
+    let mut nav = s.navigator(1);
+    nav.set_goal(Point2::new(0.8, 0.0)).unwrap();
+    // Turning at 1 rad/s on the spot for 10 s: progress all along.
+    for i in 0..50 {
+        let yaw = f64::from(i) * DT;
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw }, f64::from(i) * DT).unwrap();
+        assert!(nav.check_progress(0.0, 1.0).unwrap().is_none(), "a free turn at step {i}");
+    }
+    // The same command with the heading held (a corner against a leg).
+    let pose = BasePose { position: Point2::new(0.0, 0.0), yaw: 1.0 };
+    let raised = (50..80).find_map(|i| {
+        nav.set_base_pose(pose, f64::from(i) * DT).unwrap();
+        nav.check_progress(0.0, 1.0).unwrap().map(|e| (i, e))
+    });
+    let (i, NavEvent::Stuck(r)) = raised.expect("a blocked turn is no progress") else { panic!() };
+    assert_eq!(r.reason, StuckReason::NoProgress);
+    assert!((70..=72).contains(&i), "after the 4 s allowance, at step {i}");
 }
 
 #[test]

@@ -503,7 +503,7 @@ fn navigator(bytes: &[u8]) {
                 let _ = nav.plan();
             }
             6 => {
-                let _ = nav.check_progress(number(&mut u, 0.3));
+                let _ = nav.check_progress(number(&mut u, 0.3), number(&mut u, 1.0));
             }
             _ => {
                 let _ = if u.ratio(1u8, 2u8).unwrap_or(true) { nav.undo_refinement().map(|_| ()) } else { nav.reset() };

@@ -202,7 +202,7 @@ impl Judge {
         let indices = |v: Vec<bool>| v.iter().enumerate().filter(|(_, b)| **b).map(|(i, _)| i).collect::<Vec<_>>();
         let obstacle_cells = indices(world.obstacle_cells(g, z, g.resolution * 0.4));
         let inner_cells =
-            indices(world.obstacle_cells(g, z, g.resolution * 0.1)).into_iter().map(|i| (i, false)).collect();
+            indices(world.inner_obstacle_cells(g, z, g.resolution * 0.1)).into_iter().map(|i| (i, false)).collect();
         let people = scenario
             .world
             .objects
@@ -328,7 +328,7 @@ impl<'a> Run<'a> {
         if let Some(p) = &mut self.person {
             p.step(dt);
         }
-        if let Some(NavEvent::Stuck(e)) = self.nav.check_progress(v)? {
+        if let Some(NavEvent::Stuck(e)) = self.nav.check_progress(v, omega)? {
             self.on_stuck(e, &rendered);
         }
         // A stuck robot waits while someone still touches plants, and for

@@ -853,6 +853,33 @@ impl World {
         self.cells_touching(g, z, |p| !p.traversable, reach)
     }
 
+    /// Per cell (row-major): whether its centre lies at least `depth`
+    /// inside a real obstacle at some height between `z_min` and `z_max`
+    /// (tested every centimetre): the cells a map must keep lethal. A
+    /// cell the obstacle's rim only grazes (the round bottom of a torso
+    /// at the top of the band) is not one: rays through the rest of its
+    /// voxels may rightly clear it.
+    pub fn inner_obstacle_cells(
+        &self,
+        g: &plantnav::costmap::CostmapGeometry,
+        (z_min, z_max): (f64, f64),
+        depth: f64,
+    ) -> Vec<bool> {
+        const STEP_M: f64 = 0.01;
+        let steps = ((z_max - z_min) / STEP_M).floor().max(0.0) as usize;
+        self.mark_cells(
+            g,
+            (z_min, z_max),
+            |p| !p.traversable,
+            |p, x, y| {
+                (0..=steps).map(|k| Point3::new(x, y, z_min + k as f64 * STEP_M)).any(|at| {
+                    let q = p.shape.project_point(&p.pose, &at, false);
+                    q.is_inside && (q.point - at).norm() >= depth
+                })
+            },
+        )
+    }
+
     fn cells_touching(
         &self,
         g: &plantnav::costmap::CostmapGeometry,
@@ -860,9 +887,24 @@ impl World {
         keep: impl Fn(&Primitive) -> bool,
         reach: f64,
     ) -> Vec<bool> {
-        let mut data = vec![false; g.len()];
         let half = Vector3::new(reach, reach, (z_max - z_min) / 2.0);
         let column = Cuboid::new(half);
+        self.mark_cells(g, (z_min, z_max), keep, |p, x, y| {
+            let pose = Isometry3::translation(x, y, z_min + half.z);
+            parry3d_f64::query::intersection_test(&pose, &column, &p.pose, p.shape.as_ref()).unwrap_or(true)
+        })
+    }
+
+    /// Per cell (row-major): whether `hit(primitive, x, y)` holds at the
+    /// cell's centre for a kept primitive whose bounds reach the band.
+    fn mark_cells(
+        &self,
+        g: &plantnav::costmap::CostmapGeometry,
+        (z_min, z_max): (f64, f64),
+        keep: impl Fn(&Primitive) -> bool,
+        hit: impl Fn(&Primitive, f64, f64) -> bool,
+    ) -> Vec<bool> {
+        let mut data = vec![false; g.len()];
         for p in self.primitives.iter().filter(|p| keep(p)) {
             let b = p.shape.compute_aabb(&p.pose);
             if b.maxs.z < z_min || b.mins.z > z_max {
@@ -872,11 +914,10 @@ impl World {
             let (i1, j1) = g.world_to_cell_unbounded(b.maxs.x, b.maxs.y);
             for j in j0.max(0)..=j1.min(i64::from(g.height) - 1) {
                 for i in i0.max(0)..=i1.min(i64::from(g.width) - 1) {
-                    let (x, y) = g.cell_centre(i as u32, j as u32);
-                    let pose = Isometry3::translation(x, y, z_min + half.z);
-                    if parry3d_f64::query::intersection_test(&pose, &column, &p.pose, p.shape.as_ref()).unwrap_or(true)
-                    {
-                        data[g.index(i as u32, j as u32)] = true;
+                    let index = g.index(i as u32, j as u32);
+                    if !data[index] {
+                        let (x, y) = g.cell_centre(i as u32, j as u32);
+                        data[index] = hit(p, x, y);
                     }
                 }
             }
@@ -910,6 +951,36 @@ mod tests {
     use super::*;
     use parry3d_f64::query::RayCast;
     use proptest::prelude::*;
+
+    /// The campaign's bay 398: a cell whose centre is 6 mm outside a
+    /// bystander's torso (its round bottom at 0.95 m), grazed by the old
+    /// 1 cm test column, is not one the map must keep lethal; a cell
+    /// through a leg is.
+    #[test]
+    fn a_cell_an_obstacles_rim_grazes_is_not_inside_it() {
+        let mut prims = Vec::new();
+        person_shapes(Point3::new(0.1377191487738795, -5.2352496148241325, 0.0), None, &mut prims);
+        let world = World::new(GroundKind::Concrete, prims).unwrap();
+        let g = plantnav::costmap::CostmapGeometry {
+            origin_x: -3.091978941282615,
+            origin_y: -6.156626603076167,
+            resolution: 0.05,
+            width: 124,
+            height: 148,
+        };
+        let band = (0.05, 1.0);
+        let cell = |x: f64, y: f64| {
+            let (i, j) = g.world_to_cell(x, y).unwrap();
+            g.index(i, j)
+        };
+        let (rim, leg) = (cell(-0.0169789, -5.1316266), cell(0.1377, -5.1353));
+        let grazing = world.obstacle_cells(&g, band, g.resolution * 0.1);
+        let inner = world.inner_obstacle_cells(&g, band, g.resolution * 0.1);
+        assert!(grazing[rim], "the 1 cm column touches the torso's rim");
+        assert!(!inner[rim], "but the cell's centre is outside the torso at every height");
+        assert!(inner[leg] && grazing[leg]);
+        assert!(inner.iter().zip(&grazing).all(|(i, g)| !i || *g), "inner cells are obstacle cells");
+    }
 
     proptest! {
         /// The closed forms agree with parry's own (GJK) ray casts.

@@ -15,7 +15,7 @@
 //!    elsewhere ([`Navigator::observe_semantics`]);
 //! 3. [`Navigator::plan`] after each frame: the plan, and [`NavEvent::Stuck`]
 //!    / [`NavEvent::Unstuck`] when the way closes or opens;
-//! 4. [`Navigator::check_progress`] with the commanded speed;
+//! 4. [`Navigator::check_progress`] with the commanded speed and turn rate;
 //! 5. hand keypoints while a person touches what blocks the way
 //!    ([`Navigator::hand`]): after enough touch frames the head is refined,
 //!    the cached keyframes replayed and the costmap updated at once
@@ -55,6 +55,10 @@ use crate::voxel_map::{VoxelMap, VoxelMapError};
 /// Commanded speeds at or below this, m/s, are "not driving": the progress
 /// checker waits instead of counting (waiting at a blockage is not stuck).
 pub const DRIVING_SPEED: f64 = 0.05;
+
+/// Commanded turn rates above this, rad/s, are driving too: a turn on the
+/// spot that a corner against an obstacle blocks is no progress.
+pub const TURNING_RATE: f64 = 0.1;
 
 /// Blocking voxels are counted in this height band above the ground, metres.
 const BLOCKER_BAND: (f64, f64) = (-0.25, 2.0);
@@ -782,17 +786,24 @@ impl<'s> Navigator<'s> {
         Ok(cells.to_vec())
     }
 
-    /// Called with the speed the controller commands: while driving faster
-    /// than [`DRIVING_SPEED`] without leaving the progress radius for the
-    /// allowed time, raises [`NavEvent::Stuck`] (no progress) naming the
-    /// costly cells under and just ahead of the robot's front.
-    pub fn check_progress(&mut self, commanded_speed: f64) -> Result<Option<NavEvent>, NavigatorError> {
+    /// Called with the speed (m/s) and turn rate (rad/s) the controller
+    /// commands: while driving faster than [`DRIVING_SPEED`] or turning
+    /// faster than [`TURNING_RATE`] without leaving the progress radius or
+    /// turning past its angle for the allowed time, raises
+    /// [`NavEvent::Stuck`] (no progress) naming the costly cells under and
+    /// just ahead of the robot's front.
+    pub fn check_progress(
+        &mut self,
+        commanded_speed: f64,
+        commanded_turn: f64,
+    ) -> Result<Option<NavEvent>, NavigatorError> {
         let (base, time) = self.base()?;
-        if commanded_speed.abs() <= DRIVING_SPEED || self.stuck.is_some() {
+        let driving = commanded_speed.abs() > DRIVING_SPEED || commanded_turn.abs() > TURNING_RATE;
+        if !driving || self.stuck.is_some() {
             self.progress.reset();
             return Ok(None);
         }
-        if self.progress.check(base.position, time)? {
+        if self.progress.check(base.position, base.yaw, time)? {
             return Ok(None);
         }
         self.progress.reset();

@@ -62,6 +62,10 @@ struct Args {
     /// the foliage out of a refined row.
     #[arg(long)]
     no_people: bool,
+    /// Only write the scenario files (all `count` of them) and exit: a
+    /// failure's reproduce command needs its file, not the runs before it.
+    #[arg(long)]
+    write_only: bool,
 }
 
 impl Args {
@@ -255,8 +259,12 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += &format!("| processes that crashed or timed out | {crashed} |\n\n");
     let failing: Vec<&&Outcome> = all.iter().filter(|o| !o.failures.is_empty()).collect();
     if !failing.is_empty() {
-        s += "## Failures\n\nThe files are the campaign's own (the same seed writes the same ones: on another checkout run \
-              the campaign with this seed first).\n\n| scenario | what failed | reproduce |\n|---|---|---|\n";
+        s += &format!(
+            "## Failures\n\nThe files are the campaign's own (the same seed writes the same ones: on another checkout \
+             write them first with `cargo xtask campaign --count {} --seed {} --write-only`).",
+            args.count, args.seed
+        );
+        s += "\n\n| scenario | what failed | reproduce |\n|---|---|---|\n";
         for o in failing {
             let what = o.failures.join("; ").replace('|', "/");
             let people = if args.people() { " --people" } else { "" };
@@ -281,6 +289,16 @@ fn main() -> ExitCode {
         };
     }
     let dir = args.out.join("scenarios");
+    if args.write_only {
+        for index in 0..args.count {
+            if let Err(e) = campaign::generate(args.seed, index).and_then(|s| campaign::write(&s, &dir)) {
+                eprintln!("{}: {e}", campaign::name(args.seed, index));
+                return ExitCode::FAILURE;
+            }
+        }
+        println!("{} scenario files in {}", args.count, dir.display());
+        return ExitCode::SUCCESS;
+    }
     let results_path = args.out.join("results.jsonl");
     let mut results = read_results(&results_path);
     let todo: Vec<u64> = (0..args.count).filter(|i| !results.contains_key(i)).collect();
