@@ -89,6 +89,13 @@ pub struct Report {
     pub helper_named: Vec<[f64; 2]>,
     /// `free_at_end` points whose cell was lethal at the end.
     pub phantoms_at_end: Vec<[f64; 2]>,
+    /// Lethal cells that block the way at the end (none with a path).
+    pub blocked_at_end: usize,
+    /// Of those, the cells lethal by a detected person's voxels where no
+    /// person stands at the end (ground truth: the helper, bystanders):
+    /// what a person who left leaves behind where the robot cannot see
+    /// the space again (reported, not failed).
+    pub person_phantoms: Vec<[f64; 2]>,
     /// `stay_lethal` points and how their cell ended.
     pub stay_lethal: Vec<([f64; 2], StayLethal)>,
     /// Median stage timings.
@@ -146,6 +153,8 @@ impl Report {
             named_wrongly: Vec::new(),
             helper_named: Vec::new(),
             phantoms_at_end: Vec::new(),
+            blocked_at_end: 0,
+            person_phantoms: Vec::new(),
             stay_lethal: Vec::new(),
             timings: StageTimings::default(),
             outputs: Vec::new(),
@@ -266,6 +275,14 @@ impl std::fmt::Display for Report {
             self.named_wrongly.len(),
             self.helper_named.len()
         )?;
+        if self.blocked_at_end > 0 {
+            writeln!(
+                f,
+                "  at the end: blocked by {} cells, {} of them lethal by a person's voxels where no one stands",
+                self.blocked_at_end,
+                self.person_phantoms.len()
+            )?;
+        }
         for (p, state) in &self.stay_lethal {
             let state = match state {
                 StayLethal::Lethal => "lethal",

@@ -22,7 +22,7 @@ use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
 use plantnav::log_sink::{EventLevel, LogSink, NullSink};
 use plantnav::navigator::{BasePose, NavEvent, Navigator, NavigatorError, StuckReport};
-use plantnav::planner::{PlanOutcome, Planner};
+use plantnav::planner::{Blockage, PlanOutcome, Planner};
 use plantnav::scene_model::{RgbImage, SceneModel};
 use plantnav::voxel_map::VoxelMap;
 
@@ -680,7 +680,11 @@ impl<'a> Run<'a> {
     }
 
     fn finish(mut self) -> Result<Report, SimError> {
-        self.report.path_at_end = self.nav.plan_from(self.base_pose().position).is_ok_and(|o| o.is_path());
+        let end = self.nav.plan_from(self.base_pose().position).ok();
+        self.report.path_at_end = end.as_ref().is_some_and(PlanOutcome::is_path);
+        if let Some(PlanOutcome::Blocked(b)) = &end {
+            self.judge_blockage_at_end(b);
+        }
         let costmap = self.nav.costmap();
         let lethal = |p: &[f64; 2]| costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE);
         let e = &self.scenario.spec.expect;
@@ -715,6 +719,23 @@ impl<'a> Run<'a> {
             self.write_pictures(dir)?;
         }
         Ok(self.report)
+    }
+
+    /// What blocks the way at the end, and which of it is a person's
+    /// voxels where nobody stands any more.
+    fn judge_blockage_at_end(&mut self, b: &Blockage) {
+        let layer = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
+        let g = self.nav.costmap().geometry();
+        let mut people = self.judge.people.clone();
+        people.extend(self.person.as_ref().map(|p| [p.position().x, p.position().y]));
+        self.report.blocked_at_end = b.blocking_cells.len();
+        for &(i, j) in &b.blocking_cells {
+            let at: [f64; 2] = g.cell_centre(i, j).into();
+            let stands = people.iter().any(|q| (at[0] - q[0]).hypot(at[1] - q[1]) < PERSON_RADIUS);
+            if !stands && layer.explain_cell(self.nav.voxel_map(), g, i, j).person > 0 {
+                self.report.person_phantoms.push(at);
+            }
+        }
     }
 
     fn write_pictures(&mut self, dir: &Path) -> Result<(), SimError> {

@@ -570,3 +570,26 @@ fn a_helper_the_robot_names_as_its_blockage_steps_out_of_its_way() {
     assert!(report.goal_reached, "{report}");
     assert!(report.failures(&scenario).is_empty(), "{report}");
 }
+
+#[test]
+fn a_person_who_stands_in_the_way_at_the_end_is_no_phantom() {
+    // A bystander stands in the aisle just past the goal and closes it
+    // off: the run ends blocked by cells lethal by a detected person's
+    // voxels, and since the person stands there none of them is counted
+    // as a phantom.
+    let dir = tempfile::tempdir().unwrap();
+    let world = std::fs::read_to_string(repo("maps/greenhouse_rows.toml")).unwrap()
+        + "\n[[objects]]\nkind = \"person\"\nat = [3.5, 0.8]\n";
+    std::fs::write(dir.path().join("rows_with_a_bystander.toml"), world).unwrap();
+    let text = std::fs::read_to_string(repo("sim_scenarios/open_aisle.toml")).unwrap();
+    let text = text
+        .replace("../maps/greenhouse_rows.toml", "rows_with_a_bystander.toml")
+        .replace("goal = [8.8, 0.8]", "goal = [3.0, 0.8]")
+        .replace("time_limit = 40.0", "time_limit = 20.0")
+        .replace("blocked_before_refinement = false\n", "");
+    let path = dir.path().join("bystander_in_the_way.toml");
+    std::fs::write(&path, text).unwrap();
+    let (_, report) = run_file(&path, &RunOptions { person_detector: true, ..Default::default() }).unwrap();
+    assert!(!report.goal_reached && report.blocked_at_end > 0, "{report}");
+    assert!(report.person_phantoms.is_empty(), "{:?}", report.person_phantoms);
+}

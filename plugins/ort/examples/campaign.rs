@@ -99,6 +99,12 @@ struct Outcome {
     /// neither a bystander nor a plant; counted apart).
     #[serde(default)]
     helper_named: usize,
+    /// Lethal cells blocking the way at the end (0 with a path).
+    #[serde(default)]
+    blocked_at_end: usize,
+    /// Of those, cells lethal by a person's voxels where no one stands.
+    #[serde(default)]
+    person_phantoms: usize,
     /// Artificial-object pixels called plant on the last touch frame, %.
     collateral: Option<f64>,
     failures: Vec<String>,
@@ -131,6 +137,8 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
         obstacles_planned_through: r.obstacles_planned_through.len(),
         named_wrongly: r.named_wrongly.len(),
         helper_named: r.helper_named.len(),
+        blocked_at_end: r.blocked_at_end,
+        person_phantoms: r.person_phantoms.len(),
         collateral: r.refine_checks.last().map(|c| c.obstacle_as_plant * 100.0),
         failures: r.failures(&scenario),
         sim_s: r.sim_time,
@@ -174,6 +182,8 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         obstacles_planned_through: 0,
         named_wrongly: 0,
         helper_named: 0,
+        blocked_at_end: 0,
+        person_phantoms: 0,
         collateral: None,
         failures: vec![why.clone()],
         sim_s: 0.0,
@@ -215,6 +225,11 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     let helper_runs = count(&|o| o.helper_named > 0);
     let missed_untouched = count(&|o| o.reachable && !o.goal_reached && o.touches == 0);
     let missed_touched = count(&|o| o.reachable && !o.goal_reached && o.touches > 0);
+    let missed_blocked = count(&|o| o.reachable && !o.goal_reached && o.blocked_at_end > 0);
+    let phantom_runs = count(&|o| o.reachable && !o.goal_reached && o.person_phantoms > 0);
+    let phantom_only =
+        count(&|o| o.reachable && !o.goal_reached && o.person_phantoms > 0 && o.person_phantoms == o.blocked_at_end);
+    let phantoms: usize = all.iter().filter(|o| o.reachable && !o.goal_reached).map(|o| o.person_phantoms).sum();
     let mut per_blockage: Vec<f64> =
         all.iter().filter(|o| o.blockages > 0).map(|o| o.touches as f64 / o.blockages as f64).collect();
     let mut stuck: Vec<f64> = all.iter().map(|o| o.stuck_events as f64).collect();
@@ -235,6 +250,10 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += &format!("| reachable goals reached | {reached} of {reachable} ({:.1} %) |\n", pct(reached, reachable));
     s +=
         &format!("| reachable goals missed: with no touch / after touches | {missed_untouched} / {missed_touched} |\n");
+    s += &format!(
+        "| of the missed: blocked at the end / by a person's voxels where no one stands (cells) / by those alone | \
+         {missed_blocked} / {phantom_runs} ({phantoms}) / {phantom_only} |\n"
+    );
     s += &format!("| real-obstacle cells freed | {freed} |\n");
     s += &format!("| freed cells no path could reach (walled off by lethal cells; not failures) | {walled} |\n");
     s += &format!("| real-obstacle cells entered by a plan | {entered} |\n");
