@@ -829,26 +829,29 @@ impl Refiner {
         // plant whatever it looks like (a flat face, a detected person).
         let mut flips: Vec<(f32, bool)> = Vec::new();
         let (mut outside, mut known) = (0usize, 0usize);
-        // The new row speaks where it will once added: near the touch.
-        let mut anchors = self.anchors.clone();
-        anchors.anchor(new_row, touched.iter().map(|&key| map.centre_of(key)));
         for k in self.cache.frames() {
             let mask = mask_of_voxels(map, touched, &k.depth, &k.intrinsics, &k.t_map_camera);
             let stride = stride_of(k);
             let cov = coverage(&mask, k.depth.width(), k.depth.height(), stride);
             let known_not_plant = self.known_not_plant(k);
-            let speaks = anchors.speaker(k);
+            let speaks = self.anchors.speaker(k);
             for (i, (x, c)) in k.output.features.pixels().zip(&cov).enumerate() {
                 if *c > 0.0 {
                     continue;
                 }
                 outside += 1;
                 known += usize::from(known_not_plant[i]);
+                // What the map is told now; the new row is judged as if it
+                // spoke everywhere, not only within its anchor radius:
+                // measured, judging it where it will speak accepts rows
+                // the stricter test narrows and lets more of a box near
+                // the touch turn plant (two_overgrown_ends: box 0.6 % ->
+                // 4.1 %) for no goal gained on the first 60 campaign bays.
                 let now = self.head.predict_where(x, |r| speaks(i, r));
                 if now.is_plant() {
                     continue;
                 }
-                if candidate.predict_where(x, |r| speaks(i, r)).is_plant() {
+                if candidate.predict_where(x, |r| r == new_row || speaks(i, r)).is_plant() {
                     flips.push((cosine(weight, x), known_not_plant[i]));
                 }
             }
