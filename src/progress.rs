@@ -48,12 +48,14 @@ pub enum ProgressError {
         value: f64,
     },
     /// A pose or time given to [`ProgressChecker::check`] is not finite.
-    #[error("progress check at a non-finite pose ({x}, {y}, heading) or time {time}")]
+    #[error("progress check at a non-finite pose ({x}, {y}) heading {yaw} or time {time}")]
     NotFinite {
         /// x, metres.
         x: f64,
         /// y, metres.
         y: f64,
+        /// Heading, radians.
+        yaw: f64,
         /// Time, seconds.
         time: f64,
     },
@@ -102,7 +104,7 @@ impl ProgressChecker {
     /// sets the baseline and returns `true`.
     pub fn check(&mut self, position: Point2<f64>, yaw: f64, time: f64) -> Result<bool, ProgressError> {
         if !(position.x.is_finite() && position.y.is_finite() && yaw.is_finite() && time.is_finite()) {
-            return Err(ProgressError::NotFinite { x: position.x, y: position.y, time });
+            return Err(ProgressError::NotFinite { x: position.x, y: position.y, yaw, time });
         }
         let turned = |from: f64| (yaw - from).sin().atan2((yaw - from).cos()).abs();
         match self.baseline {
@@ -172,7 +174,8 @@ mod tests {
         assert!(!c.check(p, 0.7, 39.5).unwrap());
         let e = ProgressChecker::new(ProgressConfig { required_movement_angle: 0.0, ..Default::default() });
         assert!(e.unwrap_err().to_string().contains("required_movement_angle"));
-        assert!(c.check(p, f64::INFINITY, 40.0).is_err());
+        let e = c.check(p, f64::INFINITY, 40.0).unwrap_err();
+        assert!(e.to_string().contains("heading inf"), "{e}");
     }
 
     #[test]

@@ -147,6 +147,11 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
     })
 }
 
+/// Generates bay `index` of campaign `seed` and writes its files into `dir`.
+fn write_scenario(seed: u64, index: u64, dir: &Path) -> Result<PathBuf, plantnav_sim::SimError> {
+    campaign::generate(seed, index).and_then(|s| campaign::write(&s, dir))
+}
+
 fn read_results(path: &Path) -> BTreeMap<u64, Outcome> {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     text.lines().filter_map(|l| serde_json::from_str::<Outcome>(l).ok()).map(|o| (o.index, o)).collect()
@@ -310,7 +315,7 @@ fn main() -> ExitCode {
     let dir = args.out.join("scenarios");
     if args.write_only {
         for index in 0..args.count {
-            if let Err(e) = campaign::generate(args.seed, index).and_then(|s| campaign::write(&s, &dir)) {
+            if let Err(e) = write_scenario(args.seed, index, &dir) {
                 eprintln!("{}: {e}", campaign::name(args.seed, index));
                 return ExitCode::FAILURE;
             }
@@ -345,7 +350,7 @@ fn main() -> ExitCode {
         while running.len() < args.jobs.max(1) {
             let Some(index) = queue.next() else { break };
             let name = campaign::name(args.seed, index);
-            let path = match campaign::generate(args.seed, index).and_then(|s| campaign::write(&s, &dir)) {
+            let path = match write_scenario(args.seed, index, &dir) {
                 Ok(p) => p,
                 Err(e) => {
                     eprintln!("{name}: {e}");
