@@ -295,6 +295,78 @@ fn where_only_a_person_was_seen_is_lethal_and_a_bad_people_mask_is_an_error() {
     assert!(map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "forgotten in view 4 s after");
 }
 
+/// A box 0.8 m tall 2 m ahead, the top voxel of its front face, and a
+/// close view from 0.7 m before it, where that top lies above the view and
+/// the column beneath it in view.
+fn tall_box(class: SemanticClass, traversability: f32) -> (LabelledBox, Point3<f64>) {
+    (LabelledBox::new([2.0, -0.4, 0.0], [2.3, 0.4, 0.8], class, traversability), Point3::new(2.02, 0.0, 0.775))
+}
+
+/// The close view at `stamp`: with the box's pixels a person (`person`),
+/// or with no return at all (the person gone, nothing else in range).
+fn close_up(scene: &SyntheticScene, stamp: f64, person: Option<&LabelledBox>) -> Frame {
+    let f = scene.render(&camera(), &optical_pose(Point3::new(1.3, 0.0, 0.6), 0.0, 0.35), 4, 0.9, stamp).unwrap();
+    match person {
+        Some(b) => with_person_in(f, b),
+        None => Frame { depth: plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap(), ..f },
+    }
+}
+
+#[test]
+fn close_up_a_person_who_left_is_forgotten_above_the_view_and_one_who_stays_is_kept() {
+    // A person seen whole from 2 m, then from close up. A person stands on
+    // the floor, so a look at the column beneath their unseen top, with
+    // no one seen near it, is a look at where they were.
+    let (person, top) = tall_box(SemanticClass::Plant, 0.9);
+    let scene = SyntheticScene::ground_only().with_box(person);
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    for i in 0..5 {
+        map.integrate(&with_person_in(frame(&scene, f64::from(i) * 0.5), &person)).unwrap();
+    }
+    assert!(map.voxel_at(&top).unwrap().is_some_and(|v| v.only_person()));
+    let close = optical_pose(Point3::new(1.3, 0.0, 0.6), 0.0, 0.35);
+    assert!(camera().project(&(close.inverse() * top)).is_none(), "the top is above the close view");
+    assert!(camera().project(&(close.inverse() * Point3::new(2.02, 0.0, 0.3))).is_some(), "its column is in view");
+    // Still standing there: the top, unseen since 2 s, stays with the rest
+    // of them (a torso or an arm overhangs the floor the camera sees).
+    let mut stays = map.clone();
+    for i in 0..12 {
+        stays.integrate(&close_up(&scene, 2.5 + f64::from(i) * 0.5, Some(&person))).unwrap();
+    }
+    assert!(stays.voxel_at(&top).unwrap().is_some_and(|v| v.only_person()), "the unseen top stays");
+    let mut cm = plant_only_costmap();
+    cm.update(&mut stays);
+    assert_eq!(cm.master().cost_at(2.02, 0.0), Some(LETHAL_OBSTACLE), "the person still there is lethal");
+    // Gone: the top is forgotten too, 3 s after it was last seen (before,
+    // only a voxel in view was, and the top stayed lethal for good).
+    let mut left = map.clone();
+    left.integrate(&close_up(&scene, 4.5, None)).unwrap();
+    assert!(left.voxel_at(&top).unwrap().is_some(), "kept 2.5 s after");
+    left.integrate(&close_up(&scene, 5.5, None)).unwrap();
+    assert!(left.voxel_at(&top).unwrap().is_none(), "forgotten 3.5 s after");
+}
+
+#[test]
+fn a_person_in_front_of_leaves_is_forgotten_and_the_leaves_stay() {
+    // Leaves seen alone, then a person in front of them, then a close look
+    // with the top of both above the view: the top voxel forgets the
+    // person and keeps what the leaves returned.
+    let (leaves, top) = tall_box(SemanticClass::ArtificialObject, 0.0);
+    let scene = SyntheticScene::ground_only().with_box(leaves);
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    for i in 0..8 {
+        let f = frame(&scene, f64::from(i) * 0.5);
+        map.integrate(&if i < 4 { f } else { with_person_in(f, &leaves) }).unwrap();
+    }
+    let v = map.voxel_at(&top).unwrap().cloned().unwrap();
+    assert!(v.shows_person(1.0) && !v.only_person(), "the person and the leaves both returned here");
+    map.integrate(&close_up(&scene, 7.0, None)).unwrap();
+    let v = map.voxel_at(&top).unwrap().cloned().unwrap();
+    assert!(v.person_seen().is_none() && !v.shows_person(1.0), "the person is forgotten");
+    assert_eq!(v.class(), SemanticClass::ArtificialObject, "what the leaves said stays");
+    assert!(v.occupancy() > 0.5);
+}
+
 #[test]
 fn stamps_keep_their_order_when_a_long_lived_map_moves_its_epoch() {
     // ROS stamps (seconds since 1970) a month apart: the map's 32-bit

@@ -12,7 +12,8 @@ use plantnav::costmap::{LETHAL_OBSTACLE, PlantLayer};
 use plantnav::frame::SemanticClass;
 use plantnav::keyframes::Keyframe;
 use plantnav::navigator::{
-    BasePose, BlockingCause, NavEvent, Navigator, NavigatorConfig, NavigatorError, StuckReason, TouchIgnoredReason,
+    BasePose, BlockingCause, NavEvent, Navigator, NavigatorConfig, NavigatorError, StuckReason, StuckReport,
+    TouchIgnoredReason,
 };
 use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
 use plantnav::touch::HandKeypoint;
@@ -410,6 +411,29 @@ fn reset_and_the_head_round_trip() {
 }
 
 #[test]
+fn a_blocked_robot_looks_at_what_a_touch_or_a_fresh_view_can_change() {
+    // Named for touching: what the head calls artificial. Looked at as
+    // well: where a person is (they may have left). Neither: the surveyed
+    // structure and a flat face, which no view or touch changes.
+    let causes = vec![
+        BlockingCause::Person { voxels: 4 },
+        BlockingCause::Artificial { voxels: 2 },
+        BlockingCause::KnownStructure,
+        BlockingCause::FlatFace { voxels: 3 },
+    ];
+    let stuck = StuckReport {
+        time: 1.0,
+        reason: StuckReason::NoPath,
+        blocking_cells: vec![(0, 0), (1, 0), (2, 0), (3, 0)],
+        blocking_points: vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]],
+        blocking_voxels: 9,
+        causes,
+    };
+    assert_eq!(stuck.touch_points().collect::<Vec<_>>(), vec![[1.0, 0.0]]);
+    assert_eq!(stuck.look_points().collect::<Vec<_>>(), vec![[0.0, 0.0], [1.0, 0.0]]);
+}
+
+#[test]
 fn a_person_in_the_way_is_never_named_nor_touched() {
     // A person detector sees someone standing in the leaves: those cells
     // block as "a person", are not named for touching, and a hand on
@@ -438,6 +462,8 @@ fn a_person_in_the_way_is_never_named_nor_touched() {
         let (i, j) = g.world_to_cell(p[0], p[1]).unwrap();
         assert_eq!(layer.explain_cell(nav.voxel_map(), &g, i, j).person, 0, "{p:?}: a person is named to touch");
     }
+    let looks: Vec<[f64; 2]> = stuck.look_points().collect();
+    assert!(stuck.touch_points().all(|p| looks.contains(&p)), "a blocked robot looks at what it names");
     let stamp = 8.0 * DT;
     nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
     let mut k = s.keyframe(stamp);

@@ -576,13 +576,14 @@ impl<'a> Run<'a> {
         self.home_since = None;
     }
 
-    /// The turn rate that brings the cells the last stuck report names for
-    /// touching into view, 0 once the robot faces them (within
-    /// [`FACING_RAD`]); `None` when it names none. A robot asking for a
-    /// touch must see the hand.
+    /// The turn rate that brings the cells of the last stuck report a
+    /// fresh view can change into view, 0 once the robot faces them
+    /// (within [`FACING_RAD`]); `None` when it names none. A robot asking
+    /// for a touch must see the hand, and one blocked by where a person
+    /// was must look whether they are still there.
     fn turn_to_blockage(&self) -> Option<f64> {
         let stuck = self.judge.last_stuck.as_ref()?;
-        let points: Vec<[f64; 2]> = stuck.touch_points().collect();
+        let points: Vec<[f64; 2]> = stuck.look_points().collect();
         if points.is_empty() {
             return None;
         }

@@ -255,6 +255,16 @@ impl StuckReport {
     pub fn touch_points(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
         self.blocking_points.iter().zip(&self.causes).filter(|(_, c)| c.touchable()).map(|(p, _)| *p)
     }
+
+    /// The blocking cells' centres a fresh view can change: those a touch
+    /// can free (the hand must be seen) and those lethal by a person (who
+    /// may have left; only a look at the place forgets them, see
+    /// [`crate::voxel_map::VoxelMap::integrate`]). What a blocked robot
+    /// turns to face.
+    pub fn look_points(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
+        let looks = |c: &BlockingCause| c.touchable() || matches!(c, BlockingCause::Person { .. });
+        self.blocking_points.iter().zip(&self.causes).filter(move |(_, c)| looks(c)).map(|(p, _)| *p)
+    }
 }
 
 /// Why a hand keypoint taught nothing.

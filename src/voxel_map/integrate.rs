@@ -157,12 +157,23 @@ fn widen(lo: &mut VoxelKey, hi: &mut VoxelKey, k: VoxelKey) {
 /// surface that returns elsewhere is a hole, not open space.
 const NO_RETURN_WINDOW: u32 = 2;
 
-/// What only a detected person ever returned is forgotten this long after
-/// the person was last seen there, seconds, once the camera looks at where
-/// they were and does not see them: behind leaves, no ray can clear it,
-/// and a person who is still there is seen again. Out of view it stays: a
-/// bystander the robot turned away from is still standing there.
+/// A detected person's returns are forgotten this long after the person
+/// was last seen there, seconds, once the camera looks at where they were
+/// and does not see them: behind leaves, no ray can clear or update such a
+/// voxel, and a person who is still there is seen again. A voxel nothing
+/// else returned from is dropped; one with other returns keeps them and
+/// is what they say (a leaf the person stood behind, a box they leant on). A person stands on the
+/// floor, so the camera looks at where they were when it sees the voxel
+/// or any part of the column beneath it: close up, the head and arms of
+/// someone who left lie above the view, while anyone still standing there
+/// is seen in that column again. Out of view it stays: a bystander the
+/// robot turned away from is still standing there.
 const PERSON_DECAY_S: f64 = 3.0;
+
+/// How far from where a person is seen now their unseen voxels stay, metres:
+/// a torso or an outstretched arm overhangs the legs the camera sees, so
+/// a look at the empty floor beneath it is no look at where they are.
+const PERSON_REACH_M: f64 = 0.7;
 
 /// Frames with a smaller share of pixels with a return clear nothing by
 /// `no_return_clearing`.
@@ -203,10 +214,12 @@ fn find_missed(
 }
 
 impl VoxelMap {
-    /// Drops the voxels only a person ever returned from whose person was
-    /// last seen more than [`PERSON_DECAY_S`] before `now` and that lie in
-    /// this frame's view (`k`, `t_map_camera`, within `max_range`);
-    /// returns how many.
+    /// Forgets the person in the voxels whose person was last seen more
+    /// than [`PERSON_DECAY_S`] before `now`, whose column (the voxel or any
+    /// below it down to the floor, z = 0) lies in this frame's view (`k`,
+    /// `t_map_camera`, within `max_range`), and within [`PERSON_REACH_M`]
+    /// of which no person was seen since; returns how many voxels that
+    /// dropped (those only a person ever returned from).
     fn forget_people(
         &mut self,
         now: MapStamp,
@@ -222,16 +235,35 @@ impl VoxelMap {
             let p = t_camera_map * key.centre(s);
             p.coords.norm() <= max_range && k.project(&p).is_some()
         };
-        self.person_only.retain(|&packed| {
+        let column_in_view = |key: VoxelKey| (key.z.min(0)..=key.z).any(|z| in_view(VoxelKey::new(key.x, key.y, z)));
+        let recent = |v: &Voxel| v.person_seen().is_some_and(|t| f64::from(now.0) - f64::from(t.0) <= decay_ms);
+        // Where a person is now: the columns seen holding one lately.
+        let mut present: Vec<(i32, i32)> = self
+            .person_voxels
+            .iter()
+            .map(|&packed| VoxelKey::unpack(packed))
+            .filter(|&key| voxels.get(key).is_some_and(recent))
+            .map(|key| key.column())
+            .collect();
+        present.sort_unstable();
+        present.dedup();
+        let reach = PERSON_REACH_M / s;
+        let near_someone =
+            |key: VoxelKey| present.iter().any(|&(x, y)| f64::from(x - key.x).hypot(f64::from(y - key.y)) <= reach);
+        self.person_voxels.retain(|&packed| {
             let key = VoxelKey::unpack(packed);
-            let Some(v) = voxels.get(key) else { return false };
-            if !v.only_person() {
+            let Some(v) = voxels.get_mut(key) else { return false };
+            if v.person_seen().is_none() {
                 return false;
             }
-            if v.person_seen().is_some_and(|t| f64::from(now.0) - f64::from(t.0) <= decay_ms) || !in_view(key) {
+            if recent(v) || !column_in_view(key) || near_someone(key) {
                 return true;
             }
-            voxels.remove(key);
+            if v.only_person() {
+                voxels.remove(key);
+            } else {
+                v.forget_person();
+            }
             dirty.insert(key.column());
             false
         });
@@ -455,8 +487,8 @@ impl VoxelMap {
                 v.fuse_traversability(f64::from(h.traversability / n), &cfg.sensor);
             }
             v.add_hits(h.count, h.people, stamp);
-            if v.only_person() {
-                self.person_only.insert(packed);
+            if h.people > 0 {
+                self.person_voxels.insert(packed);
             }
             v.set_last_update(stamp);
             self.dirty_columns.insert(key.column());

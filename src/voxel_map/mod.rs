@@ -207,8 +207,8 @@ pub struct VoxelMap {
     epoch: Option<f64>,
     dirty_columns: FxHashSet<(i32, i32)>,
     scratch: integrate::Scratch,
-    /// Voxels only a detected person ever returned from.
-    person_only: FxHashSet<u64>,
+    /// Voxels a detected person returned from (see `forget_people`).
+    person_voxels: FxHashSet<u64>,
 }
 
 impl VoxelMap {
@@ -221,7 +221,7 @@ impl VoxelMap {
             epoch: None,
             dirty_columns: FxHashSet::default(),
             scratch: integrate::Scratch::default(),
-            person_only: FxHashSet::default(),
+            person_voxels: FxHashSet::default(),
         })
     }
 
@@ -438,8 +438,8 @@ impl VoxelMap {
             let c = self.centre_of(key);
             return Err(VoxelMapError::OutOfKeyRange { x: c.x, y: c.y, z: c.z, limit: f64::from(KEY_LIMIT) * s });
         }
-        if voxel.only_person() {
-            self.person_only.insert(key.pack());
+        if voxel.person_seen().is_some() {
+            self.person_voxels.insert(key.pack());
         }
         self.voxels.insert(key, voxel);
         self.dirty_columns.insert(key.column());

@@ -202,6 +202,13 @@ impl Voxel {
         }
     }
 
+    /// Forgets that a person returned from here: their returns no longer
+    /// count, and the voxel is what its other returns say.
+    pub fn forget_person(&mut self) {
+        self.person_hits = 0;
+        self.flags &= !PERSON_SEEN;
+    }
+
     /// Whether a detected person, and nothing else, ever returned from here.
     pub fn only_person(&self) -> bool {
         self.object_hits == 0 && self.person_hits > 0
