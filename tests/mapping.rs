@@ -347,24 +347,30 @@ fn close_up_a_person_who_left_is_forgotten_above_the_view_and_one_who_stays_is_k
 }
 
 #[test]
-fn a_person_in_front_of_leaves_is_forgotten_and_the_leaves_stay() {
-    // Leaves seen alone, then a person in front of them, then a close look
-    // with the top of both above the view: the top voxel forgets the
-    // person and keeps what the leaves returned.
-    let (leaves, top) = tall_box(SemanticClass::ArtificialObject, 0.0);
-    let scene = SyntheticScene::ground_only().with_box(leaves);
-    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
-    for i in 0..8 {
-        let f = frame(&scene, f64::from(i) * 0.5);
-        map.integrate(&if i < 4 { f } else { with_person_in(f, &leaves) }).unwrap();
-    }
-    let v = map.voxel_at(&top).unwrap().cloned().unwrap();
-    assert!(v.shows_person(1.0) && !v.only_person(), "the person and the leaves both returned here");
-    map.integrate(&close_up(&scene, 7.0, None)).unwrap();
-    let v = map.voxel_at(&top).unwrap().cloned().unwrap();
-    assert!(v.person_seen().is_none() && !v.shows_person(1.0), "the person is forgotten");
-    assert_eq!(v.class(), SemanticClass::ArtificialObject, "what the leaves said stays");
-    assert!(v.occupancy() > 0.5);
+fn a_person_in_front_of_leaves_is_forgotten_and_the_leaves_stay_but_a_persons_fringe_goes() {
+    // A close look, with the top of the box above the view, after the box
+    // was seen `plain` frames without a person and `person` frames as one:
+    // the top voxel forgets the person, and keeps what else returned when
+    // that was most of it (leaves the person stood in), else is dropped
+    // (the fringe of the person where the mask fell short of the body).
+    let (b, top) = tall_box(SemanticClass::ArtificialObject, 0.0);
+    let scene = SyntheticScene::ground_only().with_box(b);
+    let look = |plain: u32, person: u32| {
+        let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+        for i in 0..plain + person {
+            let f = frame(&scene, f64::from(i) * 0.25);
+            map.integrate(&if i < plain { f } else { with_person_in(f, &b) }).unwrap();
+        }
+        let v = map.voxel_at(&top).unwrap().cloned().unwrap();
+        assert!(v.shows_person(1.0) && !v.only_person(), "the person and something else both returned here");
+        map.integrate(&close_up(&scene, 6.0, None)).unwrap();
+        map.voxel_at(&top).unwrap().cloned()
+    };
+    let leaves = look(8, 3).expect("the leaves stay");
+    assert!(leaves.person_seen().is_none() && !leaves.shows_person(1.0), "the person is forgotten");
+    assert_eq!(leaves.class(), SemanticClass::ArtificialObject, "what the leaves said stays");
+    assert!(leaves.occupancy() > 0.5);
+    assert!(look(1, 5).is_none(), "a person's fringe goes with them");
 }
 
 #[test]

@@ -160,14 +160,16 @@ const NO_RETURN_WINDOW: u32 = 2;
 /// A detected person's returns are forgotten this long after the person
 /// was last seen there, seconds, once the camera looks at where they were
 /// and does not see them: behind leaves, no ray can clear or update such a
-/// voxel, and a person who is still there is seen again. A voxel nothing
-/// else returned from is dropped; one with other returns keeps them and
-/// is what they say (a leaf the person stood behind, a box they leant on). A person stands on the
-/// floor, so the camera looks at where they were when it sees the voxel
-/// or any part of the column beneath it: close up, the head and arms of
-/// someone who left lie above the view, while anyone still standing there
-/// is seen in that column again. Out of view it stays: a bystander the
-/// robot turned away from is still standing there.
+/// voxel, and a person who is still there is seen again. A person stands
+/// on the floor, so the camera looks at where they were when it sees the
+/// voxel or any part of the column beneath it: close up, the head and arms
+/// of someone who left lie above the view, while anyone still standing
+/// there is seen in that column again. Out of view it stays: a bystander
+/// the robot turned away from is still standing there. A voxel the person
+/// gave at least half the returns of is dropped (the rest is their fringe,
+/// where the detector's mask falls short of the body); one with more other
+/// returns keeps them and is what they say (the leaves the person stood
+/// in, a box they leant on).
 const PERSON_DECAY_S: f64 = 3.0;
 
 /// How far from where a person is seen now their unseen voxels stay, metres:
@@ -219,7 +221,7 @@ impl VoxelMap {
     /// below it down to the floor, z = 0) lies in this frame's view (`k`,
     /// `t_map_camera`, within `max_range`), and within [`PERSON_REACH_M`]
     /// of which no person was seen since; returns how many voxels that
-    /// dropped (those only a person ever returned from).
+    /// dropped (those a person gave at least half the returns of).
     fn forget_people(
         &mut self,
         now: MapStamp,
@@ -259,7 +261,7 @@ impl VoxelMap {
             if recent(v) || !column_in_view(key) || near_someone(key) {
                 return true;
             }
-            if v.only_person() {
+            if v.mostly_person() {
                 voxels.remove(key);
             } else {
                 v.forget_person();
