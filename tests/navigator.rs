@@ -526,3 +526,69 @@ fn leaves_with_a_flat_face_block_as_a_flat_face_and_are_never_named() {
     assert_eq!(nav.refiner().unwrap().head().imprinted_rows(), 0);
     assert!(lethal(&nav, LEAVES.0, LEAVES.1));
 }
+
+#[test]
+fn a_hand_resting_on_the_leaves_marks_them_though_it_returns_from_their_voxels() {
+    // The person detector's mask covers the hand, and the hand lies on the
+    // leaves: its returns fall in the leaves' own voxels. No person stood
+    // there in the view from before the hand came, so they are what was
+    // touched (the masks leave the hand's pixels out).
+    let s = row_end();
+    let hand = LabelledBox::new([1.95, -0.1, 0.1], [2.06, 0.1, 0.3], SemanticClass::ArtificialObject, 0.0);
+    let mut nav = s.navigator(0);
+    // The detector runs on every frame; the hand comes at 1.2 s.
+    let frame = |nav: &mut Navigator<'_>, stamp: f64, with_hand: bool| {
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+        let mut k = s.keyframe(stamp);
+        let mask = hand.mask_of(&k.depth, &k.intrinsics, &k.t_map_camera);
+        assert!(mask.iter().any(|p| *p), "the hand is in view");
+        k.people = Some(if with_hand { mask } else { vec![false; mask.len()] });
+        nav.observe_output(k).unwrap();
+    };
+    for i in 0..3 {
+        frame(&mut nav, f64::from(i) * DT, false);
+    }
+    nav.plan().unwrap();
+    let events: Vec<NavEvent> = (1..=5)
+        .filter_map(|i| {
+            let stamp = 1.0 + f64::from(i) * DT;
+            frame(&mut nav, stamp, true);
+            nav.hand(&s.hand(), stamp).unwrap()
+        })
+        .collect();
+    let [NavEvent::Refined(r)] = events.as_slice() else { panic!("{:?}", kinds(&events)) };
+    assert!(r.report.row.is_some(), "{}", r.report.guard);
+}
+
+#[test]
+fn a_hand_that_moves_on_to_other_leaves_starts_a_new_touch() {
+    // The helper touches leaves on the right, then within a second those
+    // on the left, which the robot saw only after the first touch began
+    // (it turned to face them). They were there before this hand came.
+    let s = row_end();
+    let left = LabelledBox::new([1.6, -0.45, 0.0], [1.75, -0.1, 0.4], SemanticClass::Plant, 0.2);
+    let turned = RowEnd { scene: s.scene.clone().with_box(left), ..row_end() };
+    let mut nav = s.navigator(3);
+    nav.plan().unwrap();
+    let on = |x: f64, y: f64| {
+        let (u, v) = s.camera.project(&(s.t_map_camera.inverse() * Point3::new(x, y, 0.2))).unwrap();
+        HandKeypoint { u, v, confidence: 0.9 }
+    };
+    let step = |nav: &mut Navigator<'_>, scene: &RowEnd, stamp: f64| {
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+        nav.observe_output(scene.keyframe(stamp)).unwrap();
+    };
+    for stamp in [0.6, 0.8] {
+        step(&mut nav, &s, stamp);
+        nav.hand(&on(2.0, 0.3), stamp).unwrap();
+    }
+    // The left leaves come into view at 1.0 s; the hand reaches them at 1.4 s.
+    step(&mut nav, &turned, 1.0);
+    step(&mut nav, &turned, 1.2);
+    for stamp in [1.4, 1.6] {
+        step(&mut nav, &turned, stamp);
+        let e = nav.hand(&on(1.6, -0.3), stamp).unwrap();
+        let nothing = matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NothingTouched, .. }));
+        assert!(!nothing, "at {stamp} s the left leaves were taken for something the hand brought");
+    }
+}

@@ -66,6 +66,18 @@ const BLOCKER_BAND: (f64, f64) = (-0.25, 2.0);
 /// Hand keypoints further apart than this start a new touch, seconds.
 const HAND_GAP_S: f64 = 1.0;
 
+/// A hand this far from where its touch began starts a new touch, metres:
+/// a helper who walks from one plant to the next within [`HAND_GAP_S`]
+/// touches another plant, and what the robot saw of it meanwhile (it
+/// turned to face the new blockage) was there before this hand came.
+/// Wider than the jumps of a lifted keypoint that lands on the arm or on
+/// what lies behind (0.4 m seen in `campaign_1_00027`).
+const HAND_MOVE_M: f64 = 0.6;
+
+/// Pixels around a voxel's projection searched for a person in the view
+/// from before a touch: the colour–depth registration error.
+const PERSON_VIEW_PX: i64 = 3;
+
 /// A robot this far from where it got stuck faces a new blockage, metres.
 const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
 
@@ -392,8 +404,9 @@ pub struct Navigator<'s> {
     /// When and where the robot got stuck after the way was last open.
     blocked_since: Option<(f64, Point2<f64>)>,
     /// The first and the latest stamp of the hand keypoints seen without a
-    /// gap: what the map held before the first is what the hand touches.
-    hand_seen: Option<(f64, f64)>,
+    /// gap at one place, and where the first was: what the map held before
+    /// the first is what the hand touches.
+    hand_seen: Option<(f64, f64, Point3<f64>)>,
     /// The cells of the last stuck report that a touch can free (none: no
     /// touch could help).
     named: Vec<(u32, u32)>,
@@ -938,23 +951,37 @@ impl<'s> Navigator<'s> {
         if self.blocked_since.is_none() {
             return ignored(TouchIgnoredReason::NotBlocked);
         }
-        let since = match self.hand_seen {
-            Some((first, last)) if stamp >= last && stamp - last <= HAND_GAP_S => first,
-            _ => stamp,
+        let (since, began_at) = match self.hand_seen {
+            Some((first, last, at))
+                if stamp >= last && stamp - last <= HAND_GAP_S && (reach.point - at).norm() <= HAND_MOVE_M =>
+            {
+                (first, at)
+            }
+            _ => (stamp, reach.point),
         };
-        self.hand_seen = Some((since, stamp));
+        self.hand_seen = Some((since, stamp, began_at));
         // What the map held before the person came: never their hand or arm.
         let occupied = self.map.config().sensor.occupied_threshold;
         let floor = self.config.costmap.plant_layer.ground_clearance;
         let mut keys = reach.voxels(&self.map, refiner.config().touch.radius)?;
         let held_before = self.map.map_stamp(since);
+        // The view pinned when the robot got stuck here, before anyone came
+        // to help, with a detector's mask.
+        let view = refiner.cache().pinned().filter(|f| f.stamp < since && f.people.is_some());
         keys.retain(|&key| {
             let memory = self.config.costmap.plant_layer.person_memory_s;
-            let held = self
-                .map
-                .get(key)
-                .is_some_and(|v| v.created() < held_before && v.occupancy() > occupied && !v.shows_person(memory));
-            held && self.map.centre_of(key).z >= floor
+            let centre = self.map.centre_of(key);
+            let held = self.map.get(key).is_some_and(|v| {
+                // A leaf the hand rests on gets the hand's returns too: it
+                // is still what was touched unless a person stood there
+                // before the hand came (the masks leave the hand's pixels out).
+                let person = match view.and_then(|f| person_in_view(f, &centre)) {
+                    Some(before) => before,
+                    None => v.shows_person(memory),
+                };
+                v.created() < held_before && v.occupancy() > occupied && !person
+            });
+            held && centre.z >= floor
         });
         if keys.is_empty() {
             return ignored(TouchIgnoredReason::NothingTouched);
@@ -1137,6 +1164,21 @@ fn ms(clock: Instant) -> f64 {
 
 fn base_isometry(pose: &BasePose) -> Isometry3<f64> {
     Isometry3::new(nalgebra::Vector3::new(pose.position.x, pose.position.y, 0.0), nalgebra::Vector3::z() * pose.yaw)
+}
+
+/// Whether a person detector saw someone at `p` in frame `f`: the mask
+/// within [`PERSON_VIEW_PX`] of where `p` projects; `None` where `p` lies
+/// outside the frame's view or the frame has no mask.
+fn person_in_view(f: &Keyframe, p: &Point3<f64>) -> Option<bool> {
+    let people = f.people.as_ref()?;
+    let (u, v) = f.intrinsics.project(&(f.t_map_camera.inverse() * p))?;
+    let (w, h) = (i64::from(f.depth.width()), i64::from(f.depth.height()));
+    let r = PERSON_VIEW_PX;
+    let (u, v) = (u as i64, v as i64);
+    let seen = (v - r..=v + r)
+        .filter(|y| (0..h).contains(y))
+        .any(|y| (u - r..=u + r).filter(|x| (0..w).contains(x)).any(|x| people[(y * w + x) as usize]));
+    Some(seen)
 }
 
 /// One line about a refinement.
