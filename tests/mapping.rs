@@ -347,12 +347,13 @@ fn close_up_a_person_who_left_is_forgotten_above_the_view_and_one_who_stays_is_k
 }
 
 #[test]
-fn a_person_in_front_of_leaves_is_forgotten_and_the_leaves_stay_but_a_persons_fringe_goes() {
+fn a_person_in_front_of_leaves_is_forgotten_and_what_else_returned_stays() {
     // A close look, with the top of the box above the view, after the box
     // was seen `plain` frames without a person and `person` frames as one:
-    // the top voxel forgets the person, and keeps what else returned when
-    // that was most of it (leaves the person stood in), else is dropped
-    // (the fringe of the person where the mask fell short of the body).
+    // the top voxel forgets the person and keeps what else returned, were
+    // it most of the returns (leaves the person stood in) or not (the
+    // fringe of the person where the mask fell short of the body: dropping
+    // it freed a bystander's cell whose legs leaves hid, campaign 00398).
     let (b, top) = tall_box(SemanticClass::ArtificialObject, 0.0);
     let scene = SyntheticScene::ground_only().with_box(b);
     let look = |plain: u32, person: u32| {
@@ -370,7 +371,8 @@ fn a_person_in_front_of_leaves_is_forgotten_and_the_leaves_stay_but_a_persons_fr
     assert!(leaves.person_seen().is_none() && !leaves.shows_person(1.0), "the person is forgotten");
     assert_eq!(leaves.class(), SemanticClass::ArtificialObject, "what the leaves said stays");
     assert!(leaves.occupancy() > 0.5);
-    assert!(look(1, 5).is_none(), "a person's fringe goes with them");
+    let fringe = look(1, 5).expect("a person's fringe stays");
+    assert!(!fringe.shows_person(1.0) && fringe.class() == SemanticClass::ArtificialObject);
 }
 
 #[test]

@@ -165,11 +165,10 @@ const NO_RETURN_WINDOW: u32 = 2;
 /// voxel or any part of the column beneath it: close up, the head and arms
 /// of someone who left lie above the view, while anyone still standing
 /// there is seen in that column again. Out of view it stays: a bystander
-/// the robot turned away from is still standing there. A voxel the person
-/// gave at least half the returns of is dropped (the rest is their fringe,
-/// where the detector's mask falls short of the body); one with more other
-/// returns keeps them and is what they say (the leaves the person stood
-/// in, a box they leant on).
+/// the robot turned away from is still standing there. A voxel nothing
+/// else returned from is dropped; one with other returns keeps them and is
+/// what they say (the leaves the person stood in, a box they leant on, the
+/// fringe of the person where the detector's mask fell short of the body).
 const PERSON_DECAY_S: f64 = 3.0;
 
 /// How far from where a person is seen now their unseen voxels stay, metres:
@@ -221,7 +220,7 @@ impl VoxelMap {
     /// below it down to the floor, z = 0) lies in this frame's view (`k`,
     /// `t_map_camera`, within `max_range`), and within [`PERSON_REACH_M`]
     /// of which no person was seen since; returns how many voxels that
-    /// dropped (those a person gave at least half the returns of).
+    /// dropped (those only a person ever returned from).
     fn forget_people(
         &mut self,
         now: MapStamp,
@@ -261,7 +260,12 @@ impl VoxelMap {
             if recent(v) || !column_in_view(key) || near_someone(key) {
                 return true;
             }
-            if v.mostly_person() {
+            // A voxel a person gave at least half its returns (their fringe,
+            // where the mask falls short of the body) keeps the rest too:
+            // dropping those freed a bystander's cell in campaign bay
+            // 00398, whose legs the leaves hid while their column was in
+            // view.
+            if v.only_person() {
                 voxels.remove(key);
             } else {
                 v.forget_person();

@@ -209,13 +209,6 @@ impl Voxel {
         self.flags &= !PERSON_SEEN;
     }
 
-    /// Whether a detected person gave at least as many of the returns here
-    /// as everything else (what else returned is mostly the fringe of the
-    /// same person, where the detector's mask falls short of the body).
-    pub fn mostly_person(&self) -> bool {
-        self.person_hits > 0 && u32::from(self.person_hits) >= u32::from(self.object_hits)
-    }
-
     /// Whether a detected person, and nothing else, ever returned from here.
     pub fn only_person(&self) -> bool {
         self.object_hits == 0 && self.person_hits > 0
