@@ -41,7 +41,29 @@ pub struct Keyframe {
     pub people: Option<Vec<bool>>,
 }
 
+/// Pixels around a detected person that count as the person too: colour
+/// and depth are registered only to a few pixels, and a detector's mask
+/// misses the edges.
+pub const PERSON_MARGIN_PX: u32 = 3;
+
 impl Keyframe {
+    /// Whether the person detector's mask holds a person within
+    /// [`PERSON_MARGIN_PX`] of depth pixel `(col, row)`; `None` without a
+    /// mask or outside the image.
+    pub fn person_near(&self, col: u32, row: u32) -> Option<bool> {
+        let people = self.people.as_ref()?;
+        let (w, h) = (self.depth.width(), self.depth.height());
+        if col >= w || row >= h {
+            return None;
+        }
+        let m = PERSON_MARGIN_PX;
+        let rows = row.saturating_sub(m)..=(row + m).min(h - 1);
+        Some(
+            rows.into_iter()
+                .any(|r| (col.saturating_sub(m)..=(col + m).min(w - 1)).any(|c| people[(r * w + c) as usize])),
+        )
+    }
+
     /// Bytes held on the heap.
     pub fn heap_bytes(&self) -> usize {
         self.output.features.heap_bytes()

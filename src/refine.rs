@@ -391,21 +391,14 @@ impl std::fmt::Debug for Refiner {
     }
 }
 
-/// Pixels around a detected person that training masks leave out too:
-/// colour and depth are registered only to a few pixels, and a detector's
-/// mask misses the edges.
-const PERSON_MARGIN_PX: u32 = 3;
-
-/// `mask` without the pixels within [`PERSON_MARGIN_PX`] of a person in `k`.
+/// `mask` without the pixels within
+/// [`PERSON_MARGIN_PX`](crate::keyframes::PERSON_MARGIN_PX) of a person in `k`.
 fn without_people(mask: &[bool], k: &Keyframe) -> Vec<bool> {
-    let Some(people) = &k.people else { return mask.to_vec() };
-    let (w, h) = (k.depth.width() as i64, k.depth.height() as i64);
-    let m = i64::from(PERSON_MARGIN_PX);
-    let near_person = |c: i64, r: i64| {
-        ((r - m).max(0)..=(r + m).min(h - 1))
-            .any(|rr| ((c - m).max(0)..=(c + m).min(w - 1)).any(|cc| people[(rr * w + cc) as usize]))
-    };
-    mask.iter().enumerate().map(|(i, &x)| x && !near_person(i as i64 % w, i as i64 / w)).collect()
+    if k.people.is_none() {
+        return mask.to_vec();
+    }
+    let w = k.depth.width();
+    mask.iter().enumerate().map(|(i, &x)| x && k.person_near(i as u32 % w, i as u32 / w) != Some(true)).collect()
 }
 
 /// A pixel whose fused traversability is below this is not passable

@@ -74,10 +74,6 @@ const HAND_GAP_S: f64 = 1.0;
 /// what lies behind (0.4 m seen in `campaign_1_00027`).
 const HAND_MOVE_M: f64 = 0.6;
 
-/// Pixels around a voxel's projection searched for a person in the view
-/// from before a touch: the colour–depth registration error.
-const PERSON_VIEW_PX: i64 = 3;
-
 /// A robot this far from where it got stuck faces a new blockage, metres.
 const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
 
@@ -1166,19 +1162,12 @@ fn base_isometry(pose: &BasePose) -> Isometry3<f64> {
     Isometry3::new(nalgebra::Vector3::new(pose.position.x, pose.position.y, 0.0), nalgebra::Vector3::z() * pose.yaw)
 }
 
-/// Whether a person detector saw someone at `p` in frame `f`: the mask
-/// within [`PERSON_VIEW_PX`] of where `p` projects; `None` where `p` lies
-/// outside the frame's view or the frame has no mask.
+/// Whether a person detector saw someone at `p` in frame `f` (the mask
+/// near where `p` projects, [`Keyframe::person_near`]); `None` where `p`
+/// lies outside the frame's view or the frame has no mask.
 fn person_in_view(f: &Keyframe, p: &Point3<f64>) -> Option<bool> {
-    let people = f.people.as_ref()?;
     let (u, v) = f.intrinsics.project(&(f.t_map_camera.inverse() * p))?;
-    let (w, h) = (i64::from(f.depth.width()), i64::from(f.depth.height()));
-    let r = PERSON_VIEW_PX;
-    let (u, v) = (u as i64, v as i64);
-    let seen = (v - r..=v + r)
-        .filter(|y| (0..h).contains(y))
-        .any(|y| (u - r..=u + r).filter(|x| (0..w).contains(x)).any(|x| people[(y * w + x) as usize]));
-    Some(seen)
+    f.person_near(u as u32, v as u32)
 }
 
 /// One line about a refinement.
