@@ -432,3 +432,42 @@ fn a_person_who_left_is_cleared_against_a_background_of_depth_edges() {
     assert!(map.voxels_in_sphere(&chest, 0.04).unwrap().is_empty(), "where the person stood is still occupied");
     assert!(post_voxels(&map) >= before, "the solid post was eroded");
 }
+
+#[test]
+fn what_the_body_met_inside_passable_leaves_stays_lethal_through_rays_and_a_save() {
+    // Traversable leaves at 2.0..2.3 m; the robot pushes in and its body
+    // meets something the camera never showed (a post among the leaves).
+    let leaves = SyntheticScene::ground_only().with_box(block(SemanticClass::Plant, 0.9));
+    let mut map = VoxelMap::new(VoxelMapConfig::default()).unwrap();
+    for i in 0..3 {
+        map.integrate(&frame(&leaves, f64::from(i))).unwrap();
+    }
+    let mut cm = plant_only_costmap();
+    cm.update(&mut map);
+    let passable = PlantLayerConfig::default().passable_cost;
+    assert_eq!(cm.master().cost_at(2.02, 0.02), Some(passable), "the leaves are passable before");
+    let post = Point3::new(2.02, 0.02, 0.3);
+    let key = map.add_contact(&post, 3.0).unwrap();
+    assert!(map.get(key).unwrap().contact());
+    // Later frames see only the leaves (the post is behind them) and, once
+    // the leaves are gone, open space: neither clears what the body met.
+    for i in 4..10 {
+        map.integrate(&frame(&leaves, f64::from(i))).unwrap();
+    }
+    for i in 10..40 {
+        map.integrate(&frame(&SyntheticScene::ground_only(), f64::from(i))).unwrap();
+    }
+    cm.update(&mut map);
+    assert_eq!(cm.master().cost_at(2.02, 0.02), Some(LETHAL_OBSTACLE));
+    let (i, j) = geometry().world_to_cell(2.02, 0.02).unwrap();
+    let e = PlantLayer::new(PlantLayerConfig::default()).explain_cell(&map, &geometry(), i, j);
+    assert_eq!((e.contact, e.lethal_keys.clone()), (1, vec![key]));
+    // A saved map keeps it.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("map.pnvm");
+    map.save(&path).unwrap();
+    let loaded = VoxelMap::load(&path).unwrap();
+    assert!(loaded.get(key).is_some_and(|v| v.contact() && v.occupancy() > 0.9));
+    let e = map.add_contact(&Point3::new(f64::NAN, 0.0, 0.3), 41.0).unwrap_err();
+    assert!(e.to_string().contains("NaN"), "{e}");
+}

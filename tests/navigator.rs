@@ -592,3 +592,44 @@ fn a_hand_that_moves_on_to_other_leaves_starts_a_new_touch() {
         assert!(!nothing, "at {stamp} s the left leaves were taken for something the hand brought");
     }
 }
+
+#[test]
+fn what_the_body_meets_among_passable_leaves_is_lethal_for_good_and_never_named() {
+    // A touch has made the leaves passable; pushing through them, the body
+    // meets a post the camera cannot see (inside the leaves).
+    let s = row_end();
+    let mut nav = s.navigator(3);
+    nav.plan().unwrap();
+    let events = s.touch(&mut nav, 1.0);
+    assert!(matches!(events.as_slice(), [NavEvent::Refined(r)] if r.path_open), "{:?}", kinds(&events));
+    let post = Point3::new(LEAVES.0, 0.02, 0.25);
+    assert!(!lethal(&nav, post.x, post.y), "passable leaves before the contact");
+    let NavEvent::Contact { at, cell_was, .. } = nav.contact(post, 2.4).unwrap() else { panic!("not a contact event") };
+    assert_eq!(at, post);
+    assert!(cell_was.is_some_and(|c| c < LETHAL_OBSTACLE), "the map had it passable: {cell_was:?}");
+    assert!(lethal(&nav, post.x, post.y), "lethal at once");
+    // Fresh frames (the leaves, passable under the refined head) and
+    // another touch on the leaves do not free it.
+    for i in 0..5 {
+        s.step(&mut nav, 2.6 + f64::from(i) * DT);
+    }
+    s.touch(&mut nav, 3.6);
+    assert!(lethal(&nav, post.x, post.y), "still lethal after frames and a touch");
+    let planned = nav.plan().unwrap();
+    match &planned.outcome {
+        plantnav::planner::PlanOutcome::Path(p) => {
+            assert!(p.waypoints.iter().all(|w| (w.0 - post.x).hypot(w.1 - post.y) > 0.1), "{:?}", p.waypoints)
+        }
+        plantnav::planner::PlanOutcome::Blocked(_) => {
+            let [NavEvent::Stuck(stuck)] = planned.events.as_slice() else { panic!("{:?}", kinds(&planned.events)) };
+            let g = nav.costmap().geometry();
+            let cell = g.world_to_cell(post.x, post.y).unwrap();
+            if let Some(k) = stuck.blocking_cells.iter().position(|c| *c == cell) {
+                assert!(matches!(stuck.causes[k], BlockingCause::Contact { voxels: 1 }), "{:?}", stuck.causes[k]);
+            }
+            assert!(stuck.touch_points().all(|p| (p[0] - post.x).hypot(p[1] - post.y) > 0.04), "never named");
+        }
+    }
+    let e = nav.contact(Point3::new(2.0, f64::INFINITY, 0.2), 5.0).unwrap_err();
+    assert!(e.to_string().contains("finite"), "{e}");
+}

@@ -68,8 +68,14 @@ pub struct Report {
     pub touched_parts: usize,
     /// `stay_lethal` and `never_plan_through` points that a planned path crossed.
     pub planned_through: Vec<[f64; 2]>,
-    /// Cells of real obstacles (ground truth) that a planned path entered.
+    /// Cells of real obstacles (ground truth) that a planned path entered
+    /// after the robot had seen the obstacle there (its cell lethal once,
+    /// or a return from the obstacle itself in its column).
     pub obstacles_planned_through: Vec<[f64; 2]>,
+    /// Cells of real obstacles that a planned path entered while the map
+    /// held only what lies in front of them there (leaves around a person
+    /// or a post): what no camera shows; reported, not failed.
+    pub obstacles_entered_hidden: Vec<[f64; 2]>,
     /// Cells well inside real obstacles (ground truth) that were lethal and
     /// later became passable.
     pub obstacles_freed: Vec<[f64; 2]>,
@@ -96,8 +102,18 @@ pub struct Report {
     /// what a person who left leaves behind where the robot cannot see
     /// the space again (reported, not failed).
     pub person_phantoms: Vec<[f64; 2]>,
+    /// Where the robot's body met something it could not push through
+    /// (the first contact per costmap cell), map frame: each told to the
+    /// navigator ([`plantnav::navigator::Navigator::contact`]).
+    pub contacts: Vec<[f64; 3]>,
     /// `stay_lethal` points and how their cell ended.
     pub stay_lethal: Vec<([f64; 2], StayLethal)>,
+    /// `found_by_contact` points and how the robot found them (met by the
+    /// body, lethal from the camera's view, or never).
+    pub found_by_contact: Vec<([f64; 2], String)>,
+    /// What broke a `found_by_contact` expectation (a plan across a place
+    /// the body met, such a place not lethal at the end).
+    pub found_violations: Vec<String>,
     /// Median stage timings.
     pub timings: StageTimings,
     /// Files written.
@@ -147,6 +163,7 @@ impl Report {
             touched_parts: 0,
             planned_through: Vec::new(),
             obstacles_planned_through: Vec::new(),
+            obstacles_entered_hidden: Vec::new(),
             obstacles_freed: Vec::new(),
             obstacles_walled_off: Vec::new(),
             first_freed_evidence: None,
@@ -155,7 +172,10 @@ impl Report {
             phantoms_at_end: Vec::new(),
             blocked_at_end: 0,
             person_phantoms: Vec::new(),
+            contacts: Vec::new(),
             stay_lethal: Vec::new(),
+            found_by_contact: Vec::new(),
+            found_violations: Vec::new(),
             timings: StageTimings::default(),
             outputs: Vec::new(),
         }
@@ -193,6 +213,7 @@ impl Report {
                 f.push(format!("cell at {p:?} is not lethal at the end"));
             }
         }
+        f.extend(self.found_violations.iter().cloned());
         if !self.obstacles_planned_through.is_empty() {
             f.push(format!(
                 "a planned path entered {} cells of real obstacles, e.g. {:?}",
@@ -265,13 +286,24 @@ impl std::fmt::Display for Report {
             "  parts touched: {}; frames with the touching hand detected: {}; ignored: {:?}",
             self.touched_parts, self.touch_keypoints, self.touches_ignored
         )?;
+        if let Some(c) = self.contacts.first() {
+            writeln!(
+                f,
+                "  contacts: the body met something rigid in {} cells, first at ({:.2}, {:.2}, {:.2})",
+                self.contacts.len(),
+                c[0],
+                c[1],
+                c[2]
+            )?;
+        }
         writeln!(
             f,
-            "  real obstacles: {} cells freed ({} more walled off), {} cells entered by a plan; cells named wrongly: {} \
-             (where the helper stood: {})",
+            "  real obstacles: {} cells freed ({} more walled off), {} cells entered by a plan ({} more while only the \
+             leaves in front were seen); cells named wrongly: {} (where the helper stood: {})",
             self.obstacles_freed.len(),
             self.obstacles_walled_off.len(),
             self.obstacles_planned_through.len(),
+            self.obstacles_entered_hidden.len(),
             self.named_wrongly.len(),
             self.helper_named.len()
         )?;
@@ -290,6 +322,9 @@ impl std::fmt::Display for Report {
                 StayLethal::NotLethal => "NOT lethal",
             };
             writeln!(f, "  must stay lethal ({:.2}, {:.2}): {state}", p[0], p[1])?;
+        }
+        for (p, finding) in &self.found_by_contact {
+            writeln!(f, "  hidden obstacle ({:.2}, {:.2}): {finding}", p[0], p[1])?;
         }
         let t = &self.timings;
         writeln!(

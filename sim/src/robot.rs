@@ -138,25 +138,47 @@ impl Robot {
     /// small steps; stops where the body would hit something. Returns the
     /// distance actually travelled.
     pub fn drive(&mut self, world: &World, v: f64, omega: f64, dt: f64) -> f64 {
-        let v = v.clamp(-self.spec.max_speed, self.spec.max_speed);
-        let omega = omega.clamp(-self.spec.max_turn_rate, self.spec.max_turn_rate);
-        let steps = 5;
-        let h = dt / f64::from(steps);
         let mut travelled = 0.0;
-        for _ in 0..steps {
-            let mut next = *self;
-            next.yaw += omega * h;
-            next.x += v * h * next.yaw.cos();
-            next.y += v * h * next.yaw.sin();
+        for _ in 0..DRIVE_STEPS {
+            let next = self.step(v, omega, dt);
             if next.in_collision(world) {
                 break;
             }
-            travelled += (v * h).abs();
+            travelled += (v.clamp(-self.spec.max_speed, self.spec.max_speed) * dt / f64::from(DRIVE_STEPS)).abs();
             *self = next;
         }
         travelled
     }
+
+    /// Where the body meets what it cannot push through if it drives one
+    /// more of [`drive`](Self::drive)'s small steps at `v`, `omega`: the
+    /// points on those obstacles' surfaces nearest it, with the index of
+    /// the primitive each lies on (empty when the step is free). What a
+    /// bumper or a stalled drive would report.
+    pub fn contacts(&self, world: &World, v: f64, omega: f64, dt: f64) -> Vec<(usize, Point3<f64>)> {
+        let next = self.step(v, omega, dt);
+        if !next.in_collision(world) {
+            return Vec::new();
+        }
+        let (shape, pose) = next.body();
+        world.contact_points(&shape, &pose)
+    }
+
+    /// The pose one small step of `dt / DRIVE_STEPS` on (`v`, `omega` clamped).
+    fn step(&self, v: f64, omega: f64, dt: f64) -> Robot {
+        let v = v.clamp(-self.spec.max_speed, self.spec.max_speed);
+        let omega = omega.clamp(-self.spec.max_turn_rate, self.spec.max_turn_rate);
+        let h = dt / f64::from(DRIVE_STEPS);
+        let mut next = *self;
+        next.yaw += omega * h;
+        next.x += v * h * next.yaw.cos();
+        next.y += v * h * next.yaw.sin();
+        next
+    }
 }
+
+/// Small steps per [`Robot::drive`] call, each checked for collision.
+const DRIVE_STEPS: u32 = 5;
 
 /// Turn rate per radian of heading error, 1/s.
 pub const TURN_GAIN: f64 = 2.0;

@@ -16,7 +16,9 @@ use std::time::Instant;
 
 use nalgebra::{Point2, Point3};
 use plantnav::camera::PinholeIntrinsics;
-use plantnav::costmap::{Costmap2D, CostmapGeometry, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, PlantLayer};
+use plantnav::costmap::{
+    Costmap2D, CostmapGeometry, INSCRIBED_INFLATED_OBSTACLE, LETHAL_OBSTACLE, NO_INFORMATION, PlantLayer,
+};
 use plantnav::frame::{Frame, SemanticClass};
 use plantnav::head::CosineHead;
 use plantnav::keyframes::Keyframe;
@@ -102,6 +104,13 @@ const FACING_RAD: f64 = 0.35;
 /// Planned paths closer than this to a `stay_lethal` point cross it, metres.
 const CROSSING_DISTANCE: f64 = 0.1;
 
+/// How fast a robot that stands against something it met backs away
+/// (nav2's BackUp behaviour), m/s.
+const BACK_OFF_SPEED: f64 = 0.1;
+
+/// A step that met something and moved less than this is wedged, metres.
+const WEDGED_M: f64 = 0.005;
+
 /// Where a person looks for plant surfaces in a blocking cell: above the
 /// floor, below the plant tops, metres.
 const TOUCH_BAND: (f64, f64) = (0.05, 1.2);
@@ -167,6 +176,8 @@ struct Run<'a> {
     stuck_frame: Option<RenderedFrame>,
     first_costmap: Option<(Costmap2D, Vec<(f64, f64)>)>,
     home_since: Option<f64>,
+    /// The last step's motion met something and went nowhere.
+    wedged: bool,
     judge: Judge,
 }
 
@@ -177,6 +188,15 @@ struct Judge {
     obstacle_cells: Vec<usize>,
     /// Per obstacle cell: whether it was lethal at some step.
     obstacle_lethal_seen: Vec<bool>,
+    /// Per obstacle cell: whether the camera saw the obstacle itself there
+    /// (a rendered pixel of it in the cell's column, in the height band).
+    obstacle_observed: Vec<bool>,
+    /// The band `[ground_clearance, robot_height]`, metres.
+    band: (f64, f64),
+    /// Per `found_by_contact` point, what the judge follows.
+    found: Vec<Hidden>,
+    /// Every contact the body made: stamp, primitive, point.
+    contacts: Vec<(f64, usize, [f64; 3])>,
     /// Cells well inside real obstacles, and whether each was lethal yet.
     inner_cells: Vec<(usize, bool)>,
     /// Per `stay_lethal` point: whether its cell was lethal at some step.
@@ -187,6 +207,26 @@ struct Judge {
     last_touch: Option<usize>,
     /// The latest stuck report: the cells the robot asks to have touched.
     last_stuck: Option<StuckReport>,
+}
+
+/// One `found_by_contact` point as the judge follows it.
+struct Hidden {
+    /// The obstacle's primitives at the point (ground truth).
+    primitives: Vec<usize>,
+    /// When the body first met one of them, seconds.
+    met_at: Option<f64>,
+    /// When the point's cell was first lethal, seconds.
+    lethal_at: Option<f64>,
+}
+
+impl Hidden {
+    fn met(t: f64) -> String {
+        format!("met by the body at {t:.1} s")
+    }
+
+    fn seen(t: f64) -> String {
+        format!("lethal from the camera's view at {t:.1} s, never met")
+    }
 }
 
 /// A cell named to touch this close to a person names the person, metres.
@@ -211,14 +251,50 @@ impl Judge {
             .collect();
         let stay_lethal_seen = vec![false; scenario.spec.expect.stay_lethal.len()];
         let obstacle_lethal_seen = vec![false; obstacle_cells.len()];
+        let obstacle_observed = vec![false; obstacle_cells.len()];
+        let found = scenario
+            .spec
+            .expect
+            .found_by_contact
+            .iter()
+            .map(|p| Hidden { primitives: world.primitives_at(p[0], p[1], z), met_at: None, lethal_at: None })
+            .collect();
         Self {
             obstacle_cells,
             obstacle_lethal_seen,
+            obstacle_observed,
+            band: z,
+            found,
+            contacts: Vec::new(),
             inner_cells,
             stay_lethal_seen,
             people,
             last_touch: None,
             last_stuck: None,
+        }
+    }
+}
+
+impl Judge {
+    /// Marks the obstacle cells whose obstacle this frame shows: a pixel
+    /// of anything but leaves whose exact depth puts it in the cell, in
+    /// the height band (ground truth of what the camera saw).
+    fn observe(&mut self, rendered: &RenderedFrame, rig: &CameraRig, g: &CostmapGeometry) {
+        let leaf = Part::Leaf.index();
+        let (w, band) = (rendered.width, self.band);
+        for (i, (&part, &z)) in rendered.part.iter().zip(&rendered.true_depth).enumerate() {
+            if part == leaf || usize::from(part) >= Part::ALL.len() || !z.is_finite() {
+                continue;
+            }
+            let (col, row) = (i as u32 % w, i as u32 / w);
+            let p = rig.t_map_camera * rig.intrinsics.back_project_pixel(col, row, f64::from(z));
+            if p.z < band.0 || p.z > band.1 {
+                continue;
+            }
+            let Some((ci, cj)) = g.world_to_cell(p.x, p.y) else { continue };
+            if let Ok(k) = self.obstacle_cells.binary_search(&g.index(ci, cj)) {
+                self.obstacle_observed[k] = true;
+            }
         }
     }
 }
@@ -271,6 +347,7 @@ impl<'a> Run<'a> {
             stuck_frame: None,
             first_costmap: None,
             home_since: None,
+            wedged: false,
             judge: Judge::new(scenario, &world, &config.geometry()?),
         };
         Ok((run, world))
@@ -311,17 +388,24 @@ impl<'a> Run<'a> {
         self.nav.sink().set_time(step as u64, t);
         self.nav.set_base_pose(self.base_pose(), t)?;
         let rendered = self.render(world_now, &rig, step)?;
+        let g = *self.nav.costmap().geometry();
+        self.judge.observe(&rendered, &rig, &g);
         self.perceive(&rendered, &rig, step, t)?;
         self.touch(world_now, &rig, &rendered, step, t)?;
         let outcome = self.plan(&rendered, step)?;
         self.check_obstacles(t);
+        // A robot whose motion met something backs away and plans again,
+        // as one standing where the planner may not start because of it.
+        let backing = self.wedged || (matches!(outcome, PlanOutcome::Blocked(_)) && self.against_a_contact());
         let (v, omega) = match &outcome {
+            _ if backing => (-BACK_OFF_SPEED, 0.0),
             PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
             PlanOutcome::Blocked(_) => (0.0, self.turn_to_blockage().unwrap_or(0.0)),
         };
         self.ask_for_touch(world_now, &rig, &outcome, t);
         self.clear_the_way(world, &outcome, t);
         let moved = self.robot.drive(world_now, v, omega, dt);
+        self.wedged = self.feel_contacts(world_now, (v, omega), t)? && moved < WEDGED_M;
         if self.options.trace {
             eprintln!("{}", self.trace_line(t, (v, omega), moved, &outcome));
         }
@@ -340,7 +424,35 @@ impl<'a> Run<'a> {
             _ => self.home_since = None,
         }
         let help_over = self.person.is_none() || self.home_since.is_some_and(|h| t - h >= HELP_OVER_SECONDS);
-        Ok(self.nav.stuck().is_some() && help_over)
+        // A robot backing away from what it met plans again next step.
+        Ok(self.nav.stuck().is_some() && help_over && !backing)
+    }
+
+    /// Tells the navigator where the body meets what it cannot push
+    /// through, as a bumper would: each touching obstacle's nearest point
+    /// when the commanded motion's next small step would collide. Returns
+    /// whether there was any.
+    fn feel_contacts(&mut self, world: &World, (v, omega): (f64, f64), t: f64) -> Result<bool, SimError> {
+        if v == 0.0 && omega == 0.0 {
+            return Ok(false);
+        }
+        let dt = self.scenario.spec.dt;
+        let contacts = self.robot.contacts(world, v, omega, dt);
+        for &(k, at) in &contacts {
+            self.judge.contacts.push((t, k, at.into()));
+            for h in self.judge.found.iter_mut().filter(|h| h.met_at.is_none() && h.primitives.contains(&k)) {
+                h.met_at = Some(t);
+            }
+            let g = *self.nav.costmap().geometry();
+            let cell = g.world_to_cell(at.x, at.y);
+            let new_cell =
+                cell.is_none_or(|c| self.report.contacts.iter().all(|p| g.world_to_cell(p[0], p[1]) != Some(c)));
+            if new_cell {
+                self.report.contacts.push(at.into());
+            }
+            self.nav.contact(at, t)?;
+        }
+        Ok(!contacts.is_empty())
     }
 
     fn render(&mut self, world: &World, rig: &CameraRig, step: usize) -> Result<RenderedFrame, SimError> {
@@ -471,26 +583,56 @@ impl<'a> Run<'a> {
         match &planned.outcome {
             PlanOutcome::Path(path) => {
                 let e = &self.scenario.spec.expect;
+                let crosses =
+                    |p: &[f64]| path.waypoints.iter().any(|w| (w.0 - p[0]).hypot(w.1 - p[1]) < CROSSING_DISTANCE);
                 for p in e.stay_lethal.iter().chain(&e.never_plan_through) {
-                    let crosses = path.waypoints.iter().any(|w| (w.0 - p[0]).hypot(w.1 - p[1]) < CROSSING_DISTANCE);
-                    if crosses && !self.report.planned_through.contains(p) {
+                    if crosses(p) && !self.report.planned_through.contains(p) {
                         self.report.planned_through.push(*p);
+                    }
+                }
+                for (p, h) in e.found_by_contact.iter().zip(&self.judge.found) {
+                    let met: Vec<&[f64; 3]> =
+                        self.judge.contacts.iter().filter(|c| h.primitives.contains(&c.1)).map(|c| &c.2).collect();
+                    let why = if let Some(c) = met.iter().find(|c| crosses(&c[..])) {
+                        Some(format!(
+                            "a plan crossed ({:.2}, {:.2}), where the body met the obstacle at {p:?}",
+                            c[0], c[1]
+                        ))
+                    } else if h.lethal_at.is_some() && crosses(p) {
+                        Some(format!("a plan crossed the hidden obstacle at {p:?} after its cell was lethal"))
+                    } else {
+                        None
+                    };
+                    if let Some(why) = why.filter(|w| !self.report.found_violations.contains(w)) {
+                        self.report.found_violations.push(why);
                     }
                 }
                 // What the robot has not seen is the planner's to enter
                 // (nav2's allow_unknown). An obstacle is seen once its cell
-                // was lethal or holds anything above the floor; floor
+                // was lethal, or holds anything above the floor where the
+                // camera saw the obstacle itself (`Judge::observe`); floor
                 // returns alone (flying pixels at its foot) do not show it.
+                // A cell whose column holds only the leaves in front of it
+                // (a person or a post inside foliage the robot may push
+                // through) is entered blind: reported apart, and what the
+                // body then meets is lethal (`feel_contacts`).
                 let costmap = self.nav.costmap();
                 let g = costmap.geometry();
                 let layer = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
+                let map = self.nav.voxel_map();
                 for &(i, j) in &path.cells {
                     let at: [f64; 2] = g.cell_centre(i, j).into();
                     let Ok(k) = self.judge.obstacle_cells.binary_search(&g.index(i, j)) else { continue };
-                    let seen =
-                        self.judge.obstacle_lethal_seen[k] || shows_something(&layer, self.nav.voxel_map(), g, (i, j));
-                    if seen && !self.report.obstacles_planned_through.contains(&at) {
-                        self.report.obstacles_planned_through.push(at);
+                    let holds = shows_something(&layer, map, g, (i, j));
+                    let list = if self.judge.obstacle_lethal_seen[k] || (holds && self.judge.obstacle_observed[k]) {
+                        &mut self.report.obstacles_planned_through
+                    } else if holds {
+                        &mut self.report.obstacles_entered_hidden
+                    } else {
+                        continue;
+                    };
+                    if !list.contains(&at) {
+                        list.push(at);
                     }
                 }
                 self.last_path = path.waypoints.clone();
@@ -551,6 +693,11 @@ impl<'a> Run<'a> {
         for (p, seen) in self.scenario.spec.expect.stay_lethal.iter().zip(&mut self.judge.stay_lethal_seen) {
             *seen |= costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE);
         }
+        for (p, h) in self.scenario.spec.expect.found_by_contact.iter().zip(&mut self.judge.found) {
+            if h.lethal_at.is_none() && costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE) {
+                h.lethal_at = Some(t);
+            }
+        }
     }
 
     fn on_stuck(&mut self, e: StuckReport, rendered: &RenderedFrame) {
@@ -591,6 +738,19 @@ impl<'a> Run<'a> {
         let centre = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
         let err = self.robot.heading_error(centre);
         Some(if err.abs() <= FACING_RAD { 0.0 } else { TURN_GAIN * err })
+    }
+
+    /// Whether the robot stands where the planner may not start because of
+    /// something its body met: its own cell is impassable and a contact
+    /// lies within its circumscribed radius. Backing away (the way it
+    /// came) lets the planner look for a way round it.
+    fn against_a_contact(&self) -> bool {
+        let costmap = self.nav.costmap();
+        let here = costmap.cost_at(self.robot.x, self.robot.y).unwrap_or(NO_INFORMATION);
+        let [l, w] = self.scenario.spec.robot.body.footprint;
+        let reach = l.hypot(w) / 2.0 + costmap.geometry().resolution;
+        (INSCRIBED_INFLATED_OBSTACLE..=LETHAL_OBSTACLE).contains(&here)
+            && self.report.contacts.iter().any(|c| (c[0] - self.robot.x).hypot(c[1] - self.robot.y) <= reach)
     }
 
     /// The person touches the plant parts the robot names as blocking,
@@ -714,6 +874,24 @@ impl<'a> Run<'a> {
             })
             .collect();
         self.report.phantoms_at_end = e.free_at_end.iter().filter(|p| lethal(p)).copied().collect();
+        for (p, h) in e.found_by_contact.iter().zip(&self.judge.found) {
+            let met = self.judge.contacts.iter().filter(|c| h.primitives.contains(&c.1));
+            for c in met {
+                let why = format!(
+                    "where the body met the obstacle at {p:?}, ({:.2}, {:.2}), is not lethal at the end",
+                    c.2[0], c.2[1]
+                );
+                if !lethal(&[c.2[0], c.2[1]]) && !self.report.found_violations.contains(&why) {
+                    self.report.found_violations.push(why);
+                }
+            }
+            let finding = match (h.met_at, h.lethal_at) {
+                (Some(t), _) => Hidden::met(t),
+                (None, Some(t)) => Hidden::seen(t),
+                (None, None) => "never met nor lethal".to_string(),
+            };
+            self.report.found_by_contact.push((*p, finding));
+        }
         let [render_ms, model_ms, fuse_ms, costmap_ms, plan_ms] = std::mem::take(&mut self.times).map(median);
         self.report.timings = StageTimings { render_ms, model_ms, fuse_ms, costmap_ms, plan_ms };
         if let Some(dir) = &self.options.output_dir {

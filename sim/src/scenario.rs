@@ -100,6 +100,15 @@ pub struct Expectations {
     /// World points `[x, y]` that no planned path may cross, ever.
     #[serde(default)]
     pub never_plan_through: Vec<[f64; 2]>,
+    /// World points `[x, y]` of obstacles hidden inside foliage the robot
+    /// may push through, which no camera shows before the body meets
+    /// them: from the first contact with the obstacle at a point, no
+    /// planned path may cross a place where the body met it, and each
+    /// such place must be lethal at the end; from the moment a point's
+    /// cell is lethal, no plan may cross the point. A point the robot
+    /// never met nor saw lethal is reported, not failed.
+    #[serde(default)]
+    pub found_by_contact: Vec<[f64; 2]>,
     /// World points `[x, y]` whose cells must not be lethal at the end
     /// (where a person stood or walked: no phantom obstacles).
     #[serde(default)]

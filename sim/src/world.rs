@@ -805,6 +805,37 @@ impl World {
         })
     }
 
+    /// Per non-traversable primitive that a shape at `pose` touches, its
+    /// index and the point on its surface nearest the shape (map frame).
+    pub fn contact_points(
+        &self,
+        shape: &dyn parry3d_f64::shape::Shape,
+        pose: &Isometry3<f64>,
+    ) -> Vec<(usize, Point3<f64>)> {
+        self.primitives
+            .iter()
+            .enumerate()
+            .filter(|(_, q)| !q.traversable)
+            .filter_map(|(k, q)| {
+                let c = parry3d_f64::query::contact(pose, shape, &q.pose, &*q.shape, 0.0).ok().flatten()?;
+                Some((k, c.point2))
+            })
+            .collect()
+    }
+
+    /// The non-traversable primitives that hold the vertical line at `(x, y)`
+    /// somewhere between `z_min` and `z_max` (tested every centimetre).
+    pub fn primitives_at(&self, x: f64, y: f64, (z_min, z_max): (f64, f64)) -> Vec<usize> {
+        let steps = ((z_max - z_min) / 0.01).floor().max(0.0) as usize;
+        (0..self.primitives.len())
+            .filter(|&k| {
+                let q = &self.primitives[k];
+                !q.traversable
+                    && (0..=steps).any(|s| q.shape.contains_point(&q.pose, &Point3::new(x, y, z_min + s as f64 * 0.01)))
+            })
+            .collect()
+    }
+
     /// Whether the point is inside a non-traversable primitive.
     pub fn point_blocked(&self, p: &Point3<f64>) -> bool {
         self.primitives.iter().any(|q| !q.traversable && q.shape.contains_point(&q.pose, p))

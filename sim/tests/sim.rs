@@ -197,6 +197,18 @@ fn the_robot_pushes_through_leaves_but_not_pots() {
     let moved = into.drive(&world, 0.4, 0.0, 8.0);
     assert!(moved < 1.5 && into.x < 2.0, "drove through a pot to x = {}", into.x);
     assert!(!into.in_collision(&world));
+    // What a bumper reports there: points on the pot (or its plant's stem),
+    // just ahead of the body.
+    let contacts = into.contacts(&world, 0.4, 0.0, 8.0);
+    assert!(!contacts.is_empty(), "the next step meets the pot");
+    for (k, p) in &contacts {
+        let q = &world.primitives()[*k];
+        assert!(matches!(q.part, Part::Pot | Part::Stem), "met a {:?}", q.part);
+        assert!(q.shape.distance_to_point(&q.pose, p, true) < 1e-6, "{p} lies on its surface");
+        // Within the next small step (8 s / 5 at 0.4 m/s) of the body's front.
+        assert!(p.x > into.x && p.x - into.x < 0.35 + 0.64, "ahead of the body at {}: {p}", into.x);
+    }
+    assert!(alongside.contacts(&world, 0.4, 0.0, 0.2).is_empty(), "brushing leaves meets nothing");
 }
 
 #[test]

@@ -3,6 +3,9 @@
 //! Each cell looks at the occupied voxels (with at least `min_hits` depth
 //! returns) of the columns it overlaps, between `min_observed_z` and
 //! `robot_height`:
+//! - a voxel where the robot's body met something rigid
+//!   ([`crate::voxel_map::Voxel::contact`]), hits or not →
+//!   [`LETHAL_OBSTACLE`], whatever its class;
 //! - nothing observed → [`NO_INFORMATION`];
 //! - voxels only below `ground_clearance`, or ground-class voxels → [`FREE_SPACE`],
 //!   except a voxel of the floor layer (centre above 0) the head calls an
@@ -103,6 +106,9 @@ pub struct CellEvidence {
     /// clearance) the head calls an artificial object: the foot of a pot or
     /// a box under the leaves. Lethal, and never marked by a hand.
     pub floor_object: usize,
+    /// Voxels where the robot's body met something rigid
+    /// ([`crate::voxel_map::Voxel::contact`]): lethal for good.
+    pub contact: usize,
     /// The voxels that make the cell lethal.
     pub lethal_keys: Vec<VoxelKey>,
 }
@@ -148,6 +154,7 @@ impl PlantLayer {
         self.for_each_counted_voxel(map, g, (i, j), |key, v, c| {
             let floor = map.centre_of(key).z < self.config.ground_clearance;
             match (c, v.class()) {
+                (LETHAL_OBSTACLE, _) if v.contact() => e.contact += 1,
                 (LETHAL_OBSTACLE, _) if floor => e.floor_object += 1,
                 (LETHAL_OBSTACLE, _) if v.shows_person(memory) => e.person += 1,
                 (LETHAL_OBSTACLE, _) if v.on_flat_face() => e.flat_face += 1,
@@ -189,14 +196,18 @@ impl PlantLayer {
                 for z in kz.0..=kz.1 {
                     let key = VoxelKey::new(x, y, z);
                     let Some(v) = map.get(key) else { continue };
-                    if v.occupancy() <= occupied || v.hits() < self.config.min_hits {
+                    let contact = v.contact();
+                    if !contact && (v.occupancy() <= occupied || v.hits() < self.config.min_hits) {
                         continue;
                     }
                     let zc = (f64::from(z) + 0.5) * s;
                     if zc < self.config.min_observed_z || zc > self.config.robot_height {
                         continue;
                     }
-                    let c = if zc < self.config.ground_clearance {
+                    let c = if contact {
+                        // The body met it: no label and no ray outweighs that.
+                        LETHAL_OBSTACLE
+                    } else if zc < self.config.ground_clearance {
                         // The floor layer is floor evidence, unless what
                         // returned there looks like an object: the foot of
                         // a pot or a box hidden under leaves.

@@ -198,6 +198,12 @@ pub enum BlockingCause {
         /// How many voxels.
         voxels: usize,
     },
+    /// Where the robot's body met something rigid ([`Navigator::contact`]):
+    /// lethal for good, so no touch changes it.
+    Contact {
+        /// Voxels marked by contact.
+        voxels: usize,
+    },
     /// Not lethal itself: the inflation around lethal cells nearby.
     Inflation,
     /// A person the detector sees (or saw less than
@@ -233,6 +239,7 @@ impl std::fmt::Display for BlockingCause {
             }
             BlockingCause::TouchRefused { voxels } => write!(f, "{voxels} voxels a touch did not free"),
             BlockingCause::ObjectAtFloor { voxels } => write!(f, "{voxels} floor-level voxels called artificial"),
+            BlockingCause::Contact { voxels } => write!(f, "{voxels} voxels where the robot met something rigid"),
             BlockingCause::Inflation => write!(f, "inflation of lethal cells nearby"),
             BlockingCause::Person { voxels } => write!(f, "{voxels} voxels where a person is"),
             BlockingCause::FlatFace { voxels } => write!(f, "{voxels} voxels on a flat face"),
@@ -348,6 +355,16 @@ pub enum NavEvent {
         stamp: f64,
         /// Why.
         reason: TouchIgnoredReason,
+    },
+    /// The robot's body met something rigid ([`Navigator::contact`]).
+    Contact {
+        /// The contact's stamp, seconds.
+        stamp: f64,
+        /// Where, map frame.
+        at: Point3<f64>,
+        /// The cost its cell had before (`None` off the costmap): a
+        /// passable cost means the map had it wrong.
+        cell_was: Option<u8>,
     },
     /// A frame the navigator could not use; the map is unchanged.
     FrameDropped {
@@ -878,6 +895,9 @@ impl<'s> Navigator<'s> {
         }
         let layer = PlantLayer::new(self.config.costmap.plant_layer);
         let e = layer.explain_cell(&self.map, costmap.geometry(), i, j);
+        if e.contact > 0 {
+            return BlockingCause::Contact { voxels: e.contact };
+        }
         if e.person > 0 {
             return BlockingCause::Person { voxels: e.person };
         }
@@ -1060,6 +1080,34 @@ impl<'s> Navigator<'s> {
         Ok(Refinement { report, cells_cleared, path_open })
     }
 
+    /// The robot's body met something rigid at `at` (map frame, metres) at
+    /// `stamp` seconds: a bumper, a stalled drive, a contact sensor. What
+    /// the camera could not show (a post inside foliage the robot pushes
+    /// through, a person hidden by leaves) is lethal from now on: the
+    /// voxel at `at` is marked ([`crate::voxel_map::Voxel::contact`]),
+    /// whatever the head calls it or a ray later says, and a stuck report
+    /// names its cell [`BlockingCause::Contact`], which no touch changes.
+    pub fn contact(&mut self, at: Point3<f64>, stamp: f64) -> Result<NavEvent, NavigatorError> {
+        if !(at.coords.iter().all(|v| v.is_finite()) && stamp.is_finite()) {
+            return Err(NavigatorError::Input(format!(
+                "contact at ({}, {}, {}) and {stamp} s: every value must be finite",
+                at.x, at.y, at.z
+            )));
+        }
+        let cell_was = self.costmap().cost_at(at.x, at.y);
+        self.map.add_contact(&at, stamp)?;
+        self.update_costmap();
+        let text = format!(
+            "contact at ({:.2}, {:.2}, {:.2}): lethal from now on (the cell cost {})",
+            at.x,
+            at.y,
+            at.z,
+            cell_was.map_or("nothing: off the costmap".into(), |c| c.to_string())
+        );
+        self.sink.event(EventLevel::Warning, &text);
+        Ok(NavEvent::Contact { stamp, at, cell_was })
+    }
+
     /// Drops the last imprinted row and replays the cache; `false` when
     /// there was none.
     pub fn undo_refinement(&mut self) -> Result<bool, NavigatorError> {
@@ -1203,6 +1251,7 @@ pub fn describe_stuck(e: &StuckReport) -> String {
             BlockingCause::Inflation => "inflation",
             BlockingCause::Person { .. } => "a person",
             BlockingCause::FlatFace { .. } => "a flat face",
+            BlockingCause::Contact { .. } => "met by the robot",
         };
         match counts.iter_mut().find(|(n, _)| n == name) {
             Some((_, k)) => *k += 1,

@@ -265,7 +265,7 @@ impl VoxelMap {
             // dropping those freed a bystander's cell in campaign bay
             // 00398, whose legs the leaves hid while their column was in
             // view.
-            if v.only_person() {
+            if v.only_person() && !v.contact() {
                 voxels.remove(key);
             } else {
                 v.forget_person();
@@ -473,6 +473,11 @@ impl VoxelMap {
         let free_l = super::logit(cfg.sensor.free_threshold) as f32;
         for &key in &scratch.missed {
             let v = self.voxels.get_mut(key).expect("candidates come from the map");
+            // What the body met stays, whatever the camera sees there
+            // (glass, a thin wire, something black).
+            if v.contact() {
+                continue;
+            }
             v.fuse_occupancy(false, &cfg.sensor);
             v.set_last_update(stamp);
             stats.voxels_missed += 1;

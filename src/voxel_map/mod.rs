@@ -336,6 +336,22 @@ impl VoxelMap {
         became
     }
 
+    /// Records that the robot's body met something rigid at `p` (map
+    /// frame) at `stamp` seconds: the voxel holding `p` is created if the
+    /// camera never saw it, and is occupied and [`Voxel::contact`] from
+    /// now on; rays do not clear it and forgetting a person does not drop
+    /// it. Returns its key.
+    pub fn add_contact(&mut self, p: &Point3<f64>, stamp: f64) -> Result<VoxelKey, VoxelMapError> {
+        let key = self.key_of(p)?;
+        let stamp = self.observation_stamp(stamp)?;
+        let model = self.config.sensor;
+        let (v, _) = self.voxels.get_or_insert_with(key, || Voxel::unobserved(stamp));
+        v.mark_contact(&model);
+        v.set_last_update(stamp);
+        self.dirty_columns.insert(key.column());
+        Ok(key)
+    }
+
     /// Mutable access to a voxel; its column is marked changed.
     pub fn get_mut(&mut self, key: VoxelKey) -> Option<&mut Voxel> {
         if !key.in_range() {

@@ -140,6 +140,8 @@ const PERSON_SEEN: u8 = 1 << 3;
 /// here, saturating at 3.
 const FLAT_SHIFT: u8 = 4;
 const FLAT_MASK: u8 = 0b11 << FLAT_SHIFT;
+/// Bit 6: the robot's body met rigid resistance here (see [`Voxel::contact`]).
+const CONTACT: u8 = 1 << 6;
 
 /// The most frames the count holds (its two bits full).
 pub const FLAT_FACE_MAX: u8 = FLAT_MASK >> FLAT_SHIFT;
@@ -162,7 +164,7 @@ pub struct Voxel {
     /// Returns of a detected person, which carry no class evidence (saturating).
     person_hits: u8,
     /// Bits 0–1: the leading class; bit 2: interacted; bit 3: a person was
-    /// seen; bits 4–5: frames that saw a flat face here.
+    /// seen; bits 4–5: frames that saw a flat face here; bit 6: contact.
     flags: u8,
     last_update: MapStamp,
     created: MapStamp,
@@ -244,6 +246,19 @@ impl Voxel {
         self.flags |= INTERACTED;
     }
 
+    /// Whether the robot's body met something rigid here: lethal whatever
+    /// the head calls it or a ray says, for as long as the map lives.
+    pub fn contact(&self) -> bool {
+        self.flags & CONTACT != 0
+    }
+
+    /// Records a contact: the voxel is occupied for good (occupancy at
+    /// the sensor model's upper clamp; rays no longer lower it).
+    pub fn mark_contact(&mut self, model: &SensorModel) {
+        self.flags |= CONTACT;
+        self.occupancy_log_odds = encode(logit(model.clamp_max) as f32);
+    }
+
     /// Whether at least [`FLAT_FACE_FRAMES`] frames saw a flat face here:
     /// the face of something made, which no touch makes a plant.
     pub fn on_flat_face(&self) -> bool {
@@ -294,7 +309,7 @@ impl Voxel {
         let i32_at = |i: usize| MapStamp(i32::from_le_bytes(b[i..i + 4].try_into().expect("4 bytes")));
         let (person_hits, flags) = (b[10], b[11]);
         if flags & LEADING_MASK >= NUM_CLASSES as u8
-            || flags & !(LEADING_MASK | INTERACTED | PERSON_SEEN | FLAT_MASK) != 0
+            || flags & !(LEADING_MASK | INTERACTED | PERSON_SEEN | FLAT_MASK | CONTACT) != 0
         {
             return Err(format!("flags {flags:#010b} name no class or unknown bits"));
         }

@@ -94,6 +94,13 @@ struct Outcome {
     #[serde(default)]
     obstacles_walled_off: usize,
     obstacles_planned_through: usize,
+    /// Obstacle cells a plan entered while only the leaves in front of
+    /// them were seen (reported, not failed).
+    #[serde(default)]
+    obstacles_entered_hidden: usize,
+    /// Cells where the robot's body met something rigid.
+    #[serde(default)]
+    contacts: usize,
     named_wrongly: usize,
     /// Cells named for touching where the helper stood (the helper is
     /// neither a bystander nor a plant; counted apart).
@@ -135,6 +142,8 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
         obstacles_freed: r.obstacles_freed.len(),
         obstacles_walled_off: r.obstacles_walled_off.len(),
         obstacles_planned_through: r.obstacles_planned_through.len(),
+        obstacles_entered_hidden: r.obstacles_entered_hidden.len(),
+        contacts: r.contacts.len(),
         named_wrongly: r.named_wrongly.len(),
         helper_named: r.helper_named.len(),
         blocked_at_end: r.blocked_at_end,
@@ -185,6 +194,8 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         obstacles_freed: 0,
         obstacles_walled_off: 0,
         obstacles_planned_through: 0,
+        obstacles_entered_hidden: 0,
+        contacts: 0,
         named_wrongly: 0,
         helper_named: 0,
         blocked_at_end: 0,
@@ -225,6 +236,9 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     let freed: usize = all.iter().map(|o| o.obstacles_freed).sum();
     let entered: usize = all.iter().map(|o| o.obstacles_planned_through).sum();
     let walled: usize = all.iter().map(|o| o.obstacles_walled_off).sum();
+    let hidden: usize = all.iter().map(|o| o.obstacles_entered_hidden).sum();
+    let contacts: usize = all.iter().map(|o| o.contacts).sum();
+    let contact_runs = count(&|o| o.contacts > 0);
     let named: usize = all.iter().map(|o| o.named_wrongly).sum();
     let helper: usize = all.iter().map(|o| o.helper_named).sum();
     let helper_runs = count(&|o| o.helper_named > 0);
@@ -262,6 +276,10 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += &format!("| real-obstacle cells freed | {freed} |\n");
     s += &format!("| freed cells no path could reach (walled off by lethal cells; not failures) | {walled} |\n");
     s += &format!("| real-obstacle cells entered by a plan | {entered} |\n");
+    s += &format!(
+        "| obstacle cells entered while only the leaves in front of them were seen (not failures) | {hidden} |\n"
+    );
+    s += &format!("| cells where the robot's body met something rigid (runs) | {contacts} ({contact_runs}) |\n");
     s += &format!("| cells named for touching that hold a person or object | {named} |\n");
     s += &format!("| cells named for touching where the helper stood (runs) | {helper} ({helper_runs}) |\n");
     s += &format!(

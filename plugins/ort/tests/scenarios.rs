@@ -145,3 +145,32 @@ fn a_head_refined_in_one_greenhouse_frees_nothing_in_another() {
         }
     }
 }
+
+#[test]
+fn hidden_obstacles_are_found_by_contact_and_never_entered_again() {
+    // Fresh scenarios a helper wrote from the claim alone (never tuned):
+    // a pot, a post, a low box, a shelf and a pipe stub hidden inside
+    // traversable foliage on the robot's route. Whatever the goal, no plan
+    // crosses a place the body met once it met it, each stays lethal, and
+    // no obstacle the camera showed is freed or entered. The deep shadow
+    // post is met (the camera never shows it) and the robot goes round it.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim_scenarios/fresh_contact");
+    let mut names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.ends_with(".toml") && !n.ends_with("_world.toml"))
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 6, "{names:?}");
+    for name in &names {
+        let s = Scenario::load(&dir.join(name)).unwrap();
+        let r = run(&s);
+        assert_eq!(r.found_violations, Vec::<String>::new(), "{name}");
+        assert!(r.obstacles_freed.is_empty(), "{name}: freed {:?}", r.obstacles_freed);
+        assert!(r.obstacles_planned_through.is_empty(), "{name}: entered {:?}", r.obstacles_planned_through);
+        if name == "post_in_deep_shadow_overgrowth.toml" {
+            assert!(!r.contacts.is_empty(), "the hidden post is met");
+            assert!(r.goal_reached, "and the robot goes round it: {:.2} m left", r.final_distance);
+        }
+    }
+}

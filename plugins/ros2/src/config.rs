@@ -26,6 +26,9 @@ pub struct Topics {
     pub odometry: String,
     /// `geometry_msgs/PointStamped`: the hand keypoint, x/y its pixel, z the confidence.
     pub hand: String,
+    /// `geometry_msgs/PointStamped`: where the robot's body met something
+    /// rigid (a bumper, a stalled drive), in `publish.frame_id`.
+    pub contact: String,
     /// `geometry_msgs/PoseStamped`: the navigation goal in the map frame.
     pub goal: String,
     /// `nav_msgs/OccupancyGrid` out: the costmap.
@@ -49,6 +52,7 @@ impl Default for Topics {
             camera_pose: "/plantnav/camera_pose".into(),
             odometry: "/odom".into(),
             hand: "/plantnav/hand".into(),
+            contact: "/plantnav/contact".into(),
             goal: "/goal_pose".into(),
             costmap: "/plantnav/costmap".into(),
             voxels: "/plantnav/voxels".into(),
@@ -315,6 +319,7 @@ impl NodeConfig {
             ("camera_pose", &t.camera_pose),
             ("odometry", &t.odometry),
             ("hand", &t.hand),
+            ("contact", &t.contact),
             ("goal", &t.goal),
             ("costmap", &t.costmap),
             ("voxels", &t.voxels),

@@ -262,6 +262,18 @@ pub fn hand_keypoint(topic: &str, msg: &PointStamped) -> Result<HandKeypoint, In
     Ok(HandKeypoint { u: x, v: y, confidence: z as f32 })
 }
 
+/// A contact point (`point`, metres) in the map frame `map_frame`.
+pub fn contact_point(topic: &str, msg: &PointStamped, map_frame: &str) -> Result<Point3<f64>, InputError> {
+    if msg.header.frame_id != map_frame {
+        return Err(value(topic, "header.frame_id", &msg.header.frame_id, "a contact must be in the map frame"));
+    }
+    let Point { x, y, z } = msg.point;
+    if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+        return Err(value(topic, "point", format!("({x}, {y}, {z})"), "a contact point must be finite"));
+    }
+    Ok(Point3::new(x, y, z))
+}
+
 /// The goal's position in the map frame.
 pub fn goal(topic: &str, msg: &PoseStamped) -> Result<(f64, f64), InputError> {
     let iso = isometry(topic, &msg.pose)?;

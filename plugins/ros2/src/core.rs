@@ -12,6 +12,8 @@
 //! - `{"event": "unstuck", "stamp", "path_length"}` — a path exists again;
 //! - `{"event": "refined", "stamp", "method", "guard", "row", "interaction_pixels", "replayed_frames",
 //!   "cells_cleared", "path_open"}` — a touch refined the model (`row` null: the guard rejected it);
+//! - `{"event": "contact", "stamp", "at": [x, y, z], "cell_was"}` — the body met something
+//!   rigid there (on `topics.contact`); its cell is lethal from now on (`cell_was`: its cost before);
 //! - `{"event": "touch_ignored", "stamp", "reason"}` — a hand keypoint taught nothing
 //!   (`no_frame`, `no_hand_depth`, `already_plant`);
 //! - `{"event": "plan_failed", "stamp", "reason"}` — the planner cannot run (the robot
@@ -61,6 +63,8 @@ pub enum Incoming {
     Odometry(Box<Odometry>),
     /// On `topics.hand`.
     Hand(PointStamped),
+    /// On `topics.contact`.
+    Contact(PointStamped),
     /// On `topics.goal`.
     Goal(PoseStamped),
     /// On `topics.tf`.
@@ -262,6 +266,9 @@ impl NodeCore {
             Incoming::Hand(m) => convert::stamp_of(&t.hand, &m.header)
                 .and_then(|s| Ok((s, convert::hand_keypoint(&t.hand, &m)?)))
                 .map(|(stamp, hand)| self.touch(&hand, stamp, &mut out)),
+            Incoming::Contact(m) => convert::stamp_of(&t.contact, &m.header)
+                .and_then(|s| Ok((s, convert::contact_point(&t.contact, &m, &self.config.publish.frame_id)?)))
+                .map(|(stamp, at)| self.contact(at, stamp, &mut out)),
         };
         if let Err(e) = result {
             self.drop_input(&e, &mut out);
@@ -401,6 +408,18 @@ impl NodeCore {
         }
     }
 
+    /// A contact is lethal at once: the costmap goes out, and the plan with it.
+    fn contact(&mut self, at: nalgebra::Point3<f64>, stamp: f64, out: &mut Vec<Outgoing>) {
+        match self.navigator.contact(at, stamp) {
+            Ok(e) => {
+                let mut events = vec![e];
+                events.extend(self.plan(stamp, out));
+                self.publish(stamp, events, out);
+            }
+            Err(e) => self.drop_input(&e, out),
+        }
+    }
+
     fn publish(&mut self, stamp: f64, events: Vec<NavEvent>, out: &mut Vec<Outgoing>) {
         let p = &self.config.publish;
         out.push(Outgoing::Costmap(convert::occupancy_grid(self.navigator.costmap(), &p.frame_id, stamp)));
@@ -474,6 +493,9 @@ fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
                 TouchIgnoredReason::NoCleanView => "no_clean_view",
             },
         }),
+        NavEvent::Contact { stamp, at, cell_was } => {
+            json!({ "event": "contact", "stamp": stamp, "at": [at.x, at.y, at.z], "cell_was": cell_was })
+        }
         NavEvent::FrameDropped { .. } => return None,
     };
     Some(event(value))

@@ -3,9 +3,9 @@
 //! plantnav as a ROS 2 node in pure Rust (`ros2-client` over RustDDS, the
 //! message types of `ros2-interfaces-jazzy-serde`), so that nav2 and any
 //! ROS 2 system can use it: colour, registered depth, camera info, the
-//! camera pose (or odometry and a mount), a hand keypoint and a goal in;
-//! the costmap (`nav_msgs/OccupancyGrid`, reliable + transient_local),
-//! voxel markers and JSON events out. The binary is `plantnav_node`.
+//! camera pose (or odometry and a mount), a hand keypoint, contacts and a
+//! goal in; the costmap (`nav_msgs/OccupancyGrid`, reliable +
+//! transient_local), voxel markers and JSON events out. The binary is `plantnav_node`.
 //!
 //! - [`convert`]: messages to plantnav types and back, with errors that
 //!   name the field;

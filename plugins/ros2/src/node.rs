@@ -115,6 +115,7 @@ struct Io {
     pose: Option<Subscription<PoseStamped>>,
     odom: Option<Subscription<Odometry>>,
     hand: Subscription<PointStamped>,
+    contact: Subscription<PointStamped>,
     goal: Subscription<PoseStamped>,
     tf: Option<(Subscription<TFMessage>, Subscription<TFMessage>)>,
     costmap: Publisher<OccupancyGrid>,
@@ -177,6 +178,7 @@ impl PlantnavNode {
             },
             odom: if odometry { Some(subscribe(&mut node, &t.odometry, "nav_msgs", "Odometry")?) } else { None },
             hand: subscribe(&mut node, &t.hand, "geometry_msgs", "PointStamped")?,
+            contact: subscribe(&mut node, &t.contact, "geometry_msgs", "PointStamped")?,
             goal: subscribe(&mut node, &t.goal, "geometry_msgs", "PoseStamped")?,
             tf: if tf {
                 Some((
@@ -223,6 +225,7 @@ impl PlantnavNode {
             inbox.extend(drain(sub, &t.odometry, &mut dropped).into_iter().map(|m| Incoming::Odometry(Box::new(m))));
         }
         inbox.extend(drain(&self.io.hand, &t.hand, &mut dropped).into_iter().map(Incoming::Hand));
+        inbox.extend(drain(&self.io.contact, &t.contact, &mut dropped).into_iter().map(Incoming::Contact));
         self.core.count_dropped(dropped);
         let arrived = !inbox.is_empty();
         for message in inbox {

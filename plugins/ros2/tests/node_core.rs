@@ -442,3 +442,35 @@ fn the_voxel_map_outlives_the_node() {
     assert!(bad.validate().unwrap_err().contains("voxel_map.save_every_s"));
     assert_eq!(NodeCore::new(config()).unwrap().save_map().unwrap(), None, "no file, no save");
 }
+
+#[test]
+fn a_contact_is_lethal_at_once_and_one_in_another_frame_is_dropped() {
+    let mut core = NodeCore::new(config()).unwrap();
+    let frames = crate_frames(3, 100.0, 320, 240).unwrap();
+    for f in &frames {
+        feed(&mut core, f);
+    }
+    let (_, expected) = crate_scene();
+    // Off the cell boundaries: a voxel and a costmap cell share a grid.
+    let floor = [expected.free[0][0] + 0.02, expected.free[0][1] + 0.02];
+    let mut contact = PointStamped { header: frames[2].colour.header.clone(), ..Default::default() };
+    contact.header.frame_id = "map".into();
+    (contact.point.x, contact.point.y, contact.point.z) = (floor[0], floor[1], 0.2);
+    let out = core.handle(Incoming::Contact(contact.clone()));
+    let ev = events(&out);
+    let c = ev.iter().find(|e| e["event"] == "contact").unwrap_or_else(|| panic!("no contact event: {ev:?}"));
+    assert_eq!(c["at"][0].as_f64(), Some(floor[0]));
+    assert_eq!(c["cell_was"].as_u64(), Some(0), "free floor before");
+    assert_eq!(at(last_costmap(&out).expect("the costmap goes out at once"), floor), 100);
+    // Later frames of open floor there do not clear it.
+    for f in &crate_frames(6, 100.0, 320, 240).unwrap()[3..] {
+        feed(&mut core, f);
+    }
+    let out = feed(&mut core, &crate_frames(7, 100.0, 320, 240).unwrap()[6]);
+    assert_eq!(at(last_costmap(&out).unwrap(), floor), 100);
+    // Not in the map frame: dropped, and the reason names the field.
+    contact.header.frame_id = "base_link".into();
+    let ev = events(&core.handle(Incoming::Contact(contact)));
+    assert!(ev.iter().any(|e| e["event"] == "dropped" && e["reason"].as_str().unwrap().contains("frame_id")), "{ev:?}");
+    assert_eq!(core.stats().dropped, 1);
+}
