@@ -31,6 +31,9 @@ pub struct Topics {
     pub contact: String,
     /// `geometry_msgs/PoseStamped`: the navigation goal in the map frame.
     pub goal: String,
+    /// `geometry_msgs/Twist`: what the controller commands (nav2's
+    /// `cmd_vel`), for the no-progress check.
+    pub cmd_vel: String,
     /// `nav_msgs/OccupancyGrid` out: the costmap.
     pub costmap: String,
     /// `visualization_msgs/MarkerArray` out: voxels by class.
@@ -54,6 +57,7 @@ impl Default for Topics {
             hand: "/plantnav/hand".into(),
             contact: "/plantnav/contact".into(),
             goal: "/goal_pose".into(),
+            cmd_vel: "/cmd_vel".into(),
             costmap: "/plantnav/costmap".into(),
             voxels: "/plantnav/voxels".into(),
             events: "/plantnav/events".into(),
@@ -321,6 +325,7 @@ impl NodeConfig {
             ("hand", &t.hand),
             ("contact", &t.contact),
             ("goal", &t.goal),
+            ("cmd_vel", &t.cmd_vel),
             ("costmap", &t.costmap),
             ("voxels", &t.voxels),
             ("events", &t.events),

@@ -10,7 +10,7 @@ use plantnav::scene_model::RgbImage;
 use plantnav::touch::HandKeypoint;
 use plantnav::voxel_map::VoxelMap;
 use ros2_interfaces_jazzy_serde::builtin_interfaces::msg::Time;
-use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{Point, PointStamped, Pose, PoseStamped, Vector3};
+use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{Point, PointStamped, Pose, PoseStamped, Twist, Vector3};
 use ros2_interfaces_jazzy_serde::nav_msgs::msg::{MapMetaData, OccupancyGrid};
 use ros2_interfaces_jazzy_serde::sensor_msgs::msg::{CameraInfo, Image};
 use ros2_interfaces_jazzy_serde::std_msgs::msg::{ColorRGBA, Header};
@@ -260,6 +260,15 @@ pub fn hand_keypoint(topic: &str, msg: &PointStamped) -> Result<HandKeypoint, In
         return Err(value(topic, "point.z", z, "the confidence must lie in [0, 1]"));
     }
     Ok(HandKeypoint { u: x, v: y, confidence: z as f32 })
+}
+
+/// The commanded forward speed (m/s) and turn rate (rad/s) of a `Twist`.
+pub fn command(topic: &str, msg: &Twist) -> Result<(f64, f64), InputError> {
+    let (v, w) = (msg.linear.x, msg.angular.z);
+    if !(v.is_finite() && w.is_finite()) {
+        return Err(value(topic, "linear.x/angular.z", format!("({v}, {w})"), "a command must be finite"));
+    }
+    Ok((v, w))
 }
 
 /// A contact point (`point`, metres) in the map frame `map_frame`.

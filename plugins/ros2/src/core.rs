@@ -7,7 +7,7 @@
 //! Events are `std_msgs/String` carrying one JSON object each, with an
 //! `"event"` field:
 //! - `{"event": "goal", "x", "y"}` — a goal was accepted;
-//! - `{"event": "stuck", "stamp", "reason": "no_path", "blocking_points": [[x, y], …]}`
+//! - `{"event": "stuck", "stamp", "reason": "no_path" | "no_progress", "blocking_points": [[x, y], …]}`
 //!   — no path to the goal; the cells (map frame, metres) that block it;
 //! - `{"event": "unstuck", "stamp", "path_length"}` — a path exists again;
 //! - `{"event": "refined", "stamp", "method", "guard", "row", "interaction_pixels", "replayed_frames",
@@ -32,7 +32,7 @@ use plantnav::navigator::{
 };
 use plantnav::scene_model::SceneModel;
 use plantnav_ort::OrtSceneModel;
-use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped};
+use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped, Twist};
 use ros2_interfaces_jazzy_serde::nav_msgs::msg::{OccupancyGrid, Odometry};
 use ros2_interfaces_jazzy_serde::sensor_msgs::msg::{CameraInfo, Image};
 use ros2_interfaces_jazzy_serde::std_msgs::msg::String as StringMsg;
@@ -65,6 +65,8 @@ pub enum Incoming {
     Hand(PointStamped),
     /// On `topics.contact`.
     Contact(PointStamped),
+    /// On `topics.cmd_vel`.
+    CmdVel(Twist),
     /// On `topics.goal`.
     Goal(PoseStamped),
     /// On `topics.tf`.
@@ -112,7 +114,13 @@ pub struct NodeCore {
     stats: NodeStats,
     dropped_since_event: u64,
     last_drop_event: Option<Instant>,
+    /// The controller's last command (speed, turn rate) and when it came.
+    command: Option<((f64, f64), Instant)>,
 }
+
+/// A command older than this is no command: a controller that stopped
+/// publishing has stopped the robot (nav2's runs at 20 Hz).
+const COMMAND_TIMEOUT: Duration = Duration::from_millis(500);
 
 impl NodeCore {
     /// Loads the ONNX model and head the config names.
@@ -167,6 +175,7 @@ impl NodeCore {
             stats: NodeStats::default(),
             dropped_since_event: 0,
             last_drop_event: None,
+            command: None,
         })
     }
 
@@ -266,6 +275,7 @@ impl NodeCore {
             Incoming::Hand(m) => convert::stamp_of(&t.hand, &m.header)
                 .and_then(|s| Ok((s, convert::hand_keypoint(&t.hand, &m)?)))
                 .map(|(stamp, hand)| self.touch(&hand, stamp, &mut out)),
+            Incoming::CmdVel(m) => convert::command(&t.cmd_vel, &m).map(|c| self.command = Some((c, Instant::now()))),
             Incoming::Contact(m) => convert::stamp_of(&t.contact, &m.header)
                 .and_then(|s| Ok((s, convert::contact_point(&t.contact, &m, &self.config.publish.frame_id)?)))
                 .map(|(stamp, at)| self.contact(at, stamp, &mut out)),
@@ -363,7 +373,12 @@ impl NodeCore {
         if let Some(NavEvent::FrameDropped { reason, .. }) = update.events.first() {
             return Err(FrameError::Dropped(reason.clone()));
         }
-        Ok(update.events)
+        let mut events = update.events;
+        // nav2's progress check on the pose of this frame: driving that
+        // goes nowhere is stuck (no progress), waiting is not.
+        let (v, w) = self.command.filter(|(_, at)| at.elapsed() < COMMAND_TIMEOUT).map_or((0.0, 0.0), |(c, _)| c);
+        events.extend(self.navigator.check_progress(v, w)?);
+        Ok(events)
     }
 
     /// Plans when there is a goal; a planner that cannot run is reported

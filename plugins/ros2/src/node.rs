@@ -17,7 +17,7 @@ use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
     qos::{Durability, History, WhenFull},
 };
-use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped};
+use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped, Twist};
 use ros2_interfaces_jazzy_serde::nav_msgs::msg::{OccupancyGrid, Odometry};
 use ros2_interfaces_jazzy_serde::sensor_msgs::msg::{CameraInfo, Image};
 use ros2_interfaces_jazzy_serde::std_msgs::msg::String as StringMsg;
@@ -117,6 +117,7 @@ struct Io {
     hand: Subscription<PointStamped>,
     contact: Subscription<PointStamped>,
     goal: Subscription<PoseStamped>,
+    cmd_vel: Subscription<Twist>,
     tf: Option<(Subscription<TFMessage>, Subscription<TFMessage>)>,
     costmap: Publisher<OccupancyGrid>,
     voxels: Publisher<MarkerArray>,
@@ -180,6 +181,7 @@ impl PlantnavNode {
             hand: subscribe(&mut node, &t.hand, "geometry_msgs", "PointStamped")?,
             contact: subscribe(&mut node, &t.contact, "geometry_msgs", "PointStamped")?,
             goal: subscribe(&mut node, &t.goal, "geometry_msgs", "PoseStamped")?,
+            cmd_vel: subscribe(&mut node, &t.cmd_vel, "geometry_msgs", "Twist")?,
             tf: if tf {
                 Some((
                     subscribe(&mut node, &t.tf, "tf2_msgs", "TFMessage")?,
@@ -211,6 +213,7 @@ impl PlantnavNode {
             drain(&self.io.info, &t.camera_info, &mut dropped).into_iter().map(|m| Incoming::CameraInfo(Box::new(m))),
         );
         inbox.extend(drain(&self.io.goal, &t.goal, &mut dropped).into_iter().map(Incoming::Goal));
+        inbox.extend(drain(&self.io.cmd_vel, &t.cmd_vel, &mut dropped).into_iter().map(Incoming::CmdVel));
         if let Some((tf, tf_static)) = &self.io.tf {
             inbox.extend(drain(tf_static, &t.tf_static, &mut dropped).into_iter().map(Incoming::TfStatic));
             inbox.extend(drain(tf, &t.tf, &mut dropped).into_iter().map(Incoming::Tf));

@@ -8,7 +8,7 @@ use plantnav_ros2::config::{NodeConfig, PoseSource, Topics};
 use plantnav_ros2::core::{Incoming, NodeCore, Outgoing};
 #[path = "support/sim_camera.rs"]
 mod sim_camera;
-use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped};
+use ros2_interfaces_jazzy_serde::geometry_msgs::msg::{PointStamped, PoseStamped, Twist};
 use ros2_interfaces_jazzy_serde::nav_msgs::msg::OccupancyGrid;
 use sim_camera::{CameraMessages, crate_frames, crate_scene, flowering_frames};
 
@@ -473,4 +473,48 @@ fn a_contact_is_lethal_at_once_and_one_in_another_frame_is_dropped() {
     let ev = events(&core.handle(Incoming::Contact(contact)));
     assert!(ev.iter().any(|e| e["event"] == "dropped" && e["reason"].as_str().unwrap().contains("frame_id")), "{ev:?}");
     assert_eq!(core.stats().dropped, 1);
+}
+
+#[test]
+fn driving_that_goes_nowhere_is_stuck_and_waiting_is_not() {
+    // One view again and again for 6 s: the controller commands 0.3 m/s
+    // (nav2's cmd_vel) but the camera does not move, so after the 4 s
+    // allowance the node says "stuck, no progress"; with no command (a
+    // robot waiting at its goal's way) it never does.
+    let run = |commanding: bool| {
+        let mut core = NodeCore::new(config()).unwrap();
+        let (_, expected) = crate_scene();
+        let mut goal = PoseStamped::default();
+        goal.pose.orientation.w = 1.0;
+        (goal.pose.position.x, goal.pose.position.y) = (expected.free[0][0], expected.free[0][1]);
+        core.handle(Incoming::Goal(goal));
+        let view = crate_frames(1, 100.0, 160, 120).unwrap().remove(0);
+        let mut stuck = Vec::new();
+        for i in 0..60 {
+            let mut f = view.clone();
+            let stamp = plantnav_ros2::convert::time_of(100.0 + 0.1 * f64::from(i));
+            for h in [&mut f.colour.header, &mut f.depth.header, &mut f.pose.header, &mut f.info.header] {
+                h.stamp = stamp.clone();
+            }
+            if commanding {
+                let mut cmd = Twist::default();
+                cmd.linear.x = 0.3;
+                core.handle(Incoming::CmdVel(cmd));
+            }
+            stuck.extend(events(&feed(&mut core, &f)).into_iter().filter(|e| e["event"] == "stuck"));
+        }
+        assert_eq!(core.stats().dropped, 0);
+        stuck
+    };
+    let stuck = run(true);
+    assert_eq!(stuck.len(), 1, "{stuck:?}");
+    assert_eq!(stuck[0]["reason"], "no_progress");
+    let t = stuck[0]["stamp"].as_f64().unwrap();
+    assert!((104.0..105.0).contains(&t), "after the 4 s allowance: {t}");
+    assert!(run(false).is_empty(), "waiting is not stuck");
+    let mut bad = Twist::default();
+    bad.angular.z = f64::NAN;
+    let mut core = NodeCore::new(config()).unwrap();
+    let ev = events(&core.handle(Incoming::CmdVel(bad)));
+    assert!(ev.iter().any(|e| e["event"] == "dropped" && e["reason"].as_str().unwrap().contains("cmd_vel")), "{ev:?}");
 }
