@@ -470,4 +470,9 @@ fn what_the_body_met_inside_passable_leaves_stays_lethal_through_rays_and_a_save
     assert!(loaded.get(key).is_some_and(|v| v.contact() && v.occupancy() > 0.9));
     let e = map.add_contact(&Point3::new(f64::NAN, 0.0, 0.3), 41.0).unwrap_err();
     assert!(e.to_string().contains("NaN"), "{e}");
+    // A contact stamped far from the frames saturates its own stamps and
+    // never moves the map's epoch (which would age every other voxel).
+    let before: Vec<_> = map.iter().map(|(k, v)| (k, v.last_update())).collect();
+    map.add_contact(&Point3::new(1.5, 0.5, 0.3), 1.0e9).unwrap();
+    assert!(before.iter().all(|(k, t)| map.get(*k).unwrap().last_update() == *t));
 }

@@ -632,4 +632,10 @@ fn what_the_body_meets_among_passable_leaves_is_lethal_for_good_and_never_named(
     }
     let e = nav.contact(Point3::new(2.0, f64::INFINITY, 0.2), 5.0).unwrap_err();
     assert!(e.to_string().contains("finite"), "{e}");
+    let e = nav.contact(Point3::new(2.0, 0.3, 1.5), 5.0).unwrap_err();
+    assert!(e.to_string().contains("band"), "above the robot: {e}");
+    // A stamp far from the frames' (an unstamped bumper message says 0 s
+    // while ROS frames say 1.7e9 s) is refused.
+    let e = nav.contact(Point3::new(2.0, 0.3, 0.2), 60.0).unwrap_err();
+    assert!(e.to_string().contains("from the last frame"), "{e}");
 }

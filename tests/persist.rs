@@ -86,7 +86,13 @@ fn a_damaged_map_is_an_error_that_names_what_is_wrong() {
         newlines.nth(3).unwrap().0 + 1
     };
     let e = load_error(dir.path(), b"P5\n160 120\n255\n");
-    assert!(e.contains("not \"plantnav voxel map 2\""), "{e}");
+    assert!(e.contains("not \"plantnav voxel map 3\""), "{e}");
+    // A version 2 file (the same records, written before contacts) still loads.
+    let mut v2 = good.clone();
+    v2[..20].copy_from_slice(b"plantnav voxel map 2");
+    let path_v2 = dir.path().join("v2.pnvm");
+    std::fs::write(&path_v2, &v2).unwrap();
+    assert_eq!(sorted(&VoxelMap::load(&path_v2).unwrap()), sorted(&VoxelMap::load(&path).unwrap()));
     let e = load_error(dir.path(), &good[..good.len() - 5]);
     assert!(e.contains("bytes of records"), "truncated: {e}");
     let mut bad = good.clone();
@@ -160,10 +166,10 @@ fn a_version_1_map_still_loads() {
     let b = map.get(plantnav::voxel_map::VoxelKey::new(-5, 0, 1)).unwrap();
     assert!(b.only_person() && b.shows_person(0.0) && !b.interacted());
     assert!((map.seconds(b.person_seen().unwrap()) - t0 - 3.0).abs() < 1e-3);
-    // And saves as version 2 with the same voxels.
-    let again = dir.path().join("v2.pnvm");
+    // And saves as version 3 with the same voxels.
+    let again = dir.path().join("v3.pnvm");
     map.save(&again).unwrap();
-    assert!(std::fs::read(&again).unwrap().starts_with(b"plantnav voxel map 2\n"));
+    assert!(std::fs::read(&again).unwrap().starts_with(b"plantnav voxel map 3\n"));
     assert_eq!(sorted(&VoxelMap::load(&again).unwrap()), sorted(&map));
 }
 

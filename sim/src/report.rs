@@ -106,6 +106,9 @@ pub struct Report {
     /// (the first contact per costmap cell), map frame: each told to the
     /// navigator ([`plantnav::navigator::Navigator::contact`]).
     pub contacts: Vec<[f64; 3]>,
+    /// Of those, where the body met a person (a bystander or the helper,
+    /// ground truth): always a failure.
+    pub people_met: Vec<[f64; 3]>,
     /// `stay_lethal` points and how their cell ended.
     pub stay_lethal: Vec<([f64; 2], StayLethal)>,
     /// `found_by_contact` points and how the robot found them (met by the
@@ -173,6 +176,7 @@ impl Report {
             blocked_at_end: 0,
             person_phantoms: Vec::new(),
             contacts: Vec::new(),
+            people_met: Vec::new(),
             stay_lethal: Vec::new(),
             found_by_contact: Vec::new(),
             found_violations: Vec::new(),
@@ -214,6 +218,15 @@ impl Report {
             }
         }
         f.extend(self.found_violations.iter().cloned());
+        if let Some(p) = self.people_met.first() {
+            f.push(format!(
+                "the body met a person in {} places, e.g. ({:.2}, {:.2}, {:.2})",
+                self.people_met.len(),
+                p[0],
+                p[1],
+                p[2]
+            ));
+        }
         if !self.obstacles_planned_through.is_empty() {
             f.push(format!(
                 "a planned path entered {} cells of real obstacles, e.g. {:?}",

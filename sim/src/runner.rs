@@ -191,6 +191,10 @@ struct Judge {
     /// Per obstacle cell: whether the camera saw the obstacle itself there
     /// (a rendered pixel of it in the cell's column, in the height band).
     obstacle_observed: Vec<bool>,
+    /// The obstacle cells observed so far (indices into `obstacle_cells`).
+    observed_list: Vec<usize>,
+    /// Per obstacle cell asked about: the primitives in its column.
+    primitives_in: std::collections::HashMap<usize, Vec<usize>>,
     /// The band `[ground_clearance, robot_height]`, metres.
     band: (f64, f64),
     /// Per `found_by_contact` point, what the judge follows.
@@ -263,6 +267,8 @@ impl Judge {
             obstacle_cells,
             obstacle_lethal_seen,
             obstacle_observed,
+            observed_list: Vec::new(),
+            primitives_in: Default::default(),
             band: z,
             found,
             contacts: Vec::new(),
@@ -276,6 +282,39 @@ impl Judge {
 }
 
 impl Judge {
+    /// Whether the camera saw the obstacle of obstacle cell `k`: in the
+    /// cell itself, or a primitive there in another cell within `reach`
+    /// (a bystander whose legs it saw stretches an unseen hand over the
+    /// next cell; a pot seen from one side is the same pot behind).
+    fn obstacle_seen(&mut self, world: &World, g: &CostmapGeometry, k: usize, reach: f64) -> bool {
+        if self.obstacle_observed[k] {
+            return true;
+        }
+        let centre = |k: usize| {
+            let n = self.obstacle_cells[k] as u32;
+            g.cell_centre(n % g.width, n / g.width)
+        };
+        let (x, y) = centre(k);
+        let near: Vec<usize> = self
+            .observed_list
+            .iter()
+            .copied()
+            .filter(|&o| {
+                let (ox, oy) = centre(o);
+                (ox - x).hypot(oy - y) <= reach
+            })
+            .collect();
+        if near.is_empty() {
+            return false;
+        }
+        let band = self.band;
+        let mut prims = |k: usize, c: (f64, f64)| -> Vec<usize> {
+            self.primitives_in.entry(k).or_insert_with(|| world.primitives_at(c.0, c.1, band)).clone()
+        };
+        let here = prims(k, (x, y));
+        near.into_iter().any(|o| prims(o, centre(o)).iter().any(|p| here.contains(p)))
+    }
+
     /// Marks the obstacle cells whose obstacle this frame shows: a pixel
     /// of anything but leaves whose exact depth puts it in the cell, in
     /// the height band (ground truth of what the camera saw).
@@ -292,8 +331,11 @@ impl Judge {
                 continue;
             }
             let Some((ci, cj)) = g.world_to_cell(p.x, p.y) else { continue };
-            if let Ok(k) = self.obstacle_cells.binary_search(&g.index(ci, cj)) {
+            if let Ok(k) = self.obstacle_cells.binary_search(&g.index(ci, cj))
+                && !self.obstacle_observed[k]
+            {
                 self.obstacle_observed[k] = true;
+                self.observed_list.push(k);
             }
         }
     }
@@ -392,7 +434,7 @@ impl<'a> Run<'a> {
         self.judge.observe(&rendered, &rig, &g);
         self.perceive(&rendered, &rig, step, t)?;
         self.touch(world_now, &rig, &rendered, step, t)?;
-        let outcome = self.plan(&rendered, step)?;
+        let outcome = self.plan(world, &rendered, step)?;
         self.check_obstacles(t);
         // A robot whose motion met something backs away and plans again,
         // as one standing where the planner may not start because of it.
@@ -440,6 +482,10 @@ impl<'a> Run<'a> {
         let contacts = self.robot.contacts(world, v, omega, dt);
         for &(k, at) in &contacts {
             self.judge.contacts.push((t, k, at.into()));
+            // A robot must never drive into a person, seen or not.
+            if world.primitives()[k].part == Part::Person && !self.report.people_met.iter().any(|p| same_cell(p, &at)) {
+                self.report.people_met.push(at.into());
+            }
             for h in self.judge.found.iter_mut().filter(|h| h.met_at.is_none() && h.primitives.contains(&k)) {
                 h.met_at = Some(t);
             }
@@ -565,7 +611,7 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
-    fn plan(&mut self, rendered: &RenderedFrame, step: usize) -> Result<PlanOutcome, SimError> {
+    fn plan(&mut self, world: &World, rendered: &RenderedFrame, step: usize) -> Result<PlanOutcome, SimError> {
         let planned = self.nav.plan()?;
         self.times[4].push(planned.plan_ms);
         for (stage, v) in ["render", "model", "fuse", "costmap", "plan"].iter().zip(&self.times) {
@@ -624,7 +670,15 @@ impl<'a> Run<'a> {
                     let at: [f64; 2] = g.cell_centre(i, j).into();
                     let Ok(k) = self.judge.obstacle_cells.binary_search(&g.index(i, j)) else { continue };
                     let holds = shows_something(&layer, map, g, (i, j));
-                    let list = if self.judge.obstacle_lethal_seen[k] || (holds && self.judge.obstacle_observed[k]) {
+                    let seen = self.judge.obstacle_lethal_seen[k]
+                        || (holds
+                            && self.judge.obstacle_seen(
+                                world,
+                                g,
+                                k,
+                                self.scenario.spec.robot.body.circumscribed_radius(),
+                            ));
+                    let list = if seen {
                         &mut self.report.obstacles_planned_through
                     } else if holds {
                         &mut self.report.obstacles_entered_hidden
@@ -949,6 +1003,11 @@ pub fn run_file_with_sink(
     let scenario = Scenario::load(path)?;
     let report = run_with_sink(&scenario, options, sink)?;
     Ok((scenario, report))
+}
+
+/// Whether two points lie within one 5 cm cell of each other (horizontally).
+fn same_cell(p: &[f64; 3], q: &Point3<f64>) -> bool {
+    (p[0] - q.x).hypot(p[1] - q.y) < 0.05
 }
 
 /// Whether cell `(i, j)`'s column holds anything above the floor.

@@ -329,6 +329,13 @@ impl Scenario {
         if goal_blocked {
             return Err(invalid("robot.goal", format!("{:?} is inside an obstacle", s.robot.goal)));
         }
+        let band = (s.costmap.plant_layer.ground_clearance, s.costmap.plant_layer.robot_height);
+        if let Some(p) = s.expect.found_by_contact.iter().find(|p| world.primitives_at(p[0], p[1], band).is_empty()) {
+            return Err(invalid(
+                "expect.found_by_contact",
+                format!("{p:?} lies on no obstacle (nothing to meet there)"),
+            ));
+        }
         let robot = crate::robot::Robot::new(s.robot.body, s.robot.start);
         if robot.in_collision(&world) {
             return Err(invalid("robot.start", format!("{:?}: the robot's body overlaps an obstacle", s.robot.start)));

@@ -74,6 +74,9 @@ const HAND_GAP_S: f64 = 1.0;
 /// what lies behind (0.4 m seen in `campaign_1_00027`).
 const HAND_MOVE_M: f64 = 0.6;
 
+/// A contact's stamp lies at most this far from the last frame's, seconds.
+const CONTACT_STAMP_WINDOW_S: f64 = 5.0;
+
 /// A robot this far from where it got stuck faces a new blockage, metres.
 const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
 
@@ -783,6 +786,7 @@ impl<'s> Navigator<'s> {
                         BlockingCause::ObjectAtFloor { .. }
                             | BlockingCause::TouchRefused { .. }
                             | BlockingCause::FlatFace { .. }
+                            | BlockingCause::Contact { .. }
                     )
                 })
                 .collect()
@@ -995,7 +999,8 @@ impl<'s> Navigator<'s> {
                     Some(before) => before,
                     None => v.shows_person(memory),
                 };
-                v.created() < held_before && v.occupancy() > occupied && !person
+                // What the body met is no plant, whatever a hand says.
+                v.created() < held_before && v.occupancy() > occupied && !person && !v.contact()
             });
             held && centre.z >= floor
         });
@@ -1092,6 +1097,23 @@ impl<'s> Navigator<'s> {
             return Err(NavigatorError::Input(format!(
                 "contact at ({}, {}, {}) and {stamp} s: every value must be finite",
                 at.x, at.y, at.z
+            )));
+        }
+        let band = &self.config.costmap.plant_layer;
+        if !(band.min_observed_z..=band.robot_height).contains(&at.z) {
+            return Err(NavigatorError::Input(format!(
+                "contact at z = {} m: outside the costmap's band [{}, {}] (plant_layer.min_observed_z, \
+                 robot_height), where nothing it marks would count",
+                at.z, band.min_observed_z, band.robot_height
+            )));
+        }
+        // A bumper's stamp belongs with the frames' (a zero or stale stamp
+        // would move the map's epoch and age every person it remembers).
+        if let Some(last) = self.last_stamp
+            && (stamp - last).abs() > CONTACT_STAMP_WINDOW_S
+        {
+            return Err(NavigatorError::Input(format!(
+                "contact stamp {stamp} s is more than {CONTACT_STAMP_WINDOW_S} s from the last frame's ({last} s)"
             )));
         }
         let cell_was = self.costmap().cost_at(at.x, at.y);

@@ -343,7 +343,13 @@ impl VoxelMap {
     /// it. Returns its key.
     pub fn add_contact(&mut self, p: &Point3<f64>, stamp: f64) -> Result<VoxelKey, VoxelMapError> {
         let key = self.key_of(p)?;
-        let stamp = self.observation_stamp(stamp)?;
+        // The first observation sets the epoch; a contact never moves it
+        // (its stamp only saturates, as any stamp far from the epoch).
+        let stamp = match self.epoch {
+            None => self.observation_stamp(stamp)?,
+            Some(_) if stamp.is_finite() => self.map_stamp(stamp),
+            Some(_) => return Err(VoxelMapError::BadStamp(stamp)),
+        };
         let model = self.config.sensor;
         let (v, _) = self.voxels.get_or_insert_with(key, || Voxel::unobserved(stamp));
         v.mark_contact(&model);

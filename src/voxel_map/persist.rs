@@ -2,12 +2,13 @@
 //! (atomic, versioned, bounded reads), and its occupancy exported as an
 //! OctoMap binary tree (`.bt`) that OctoMap's own tools read.
 //!
-//! The saved file is a header line (`plantnav voxel map 2`), the map's
+//! The saved file is a header line (`plantnav voxel map 3`), the map's
 //! configuration as one line of JSON, the map's epoch (seconds, the stamps'
 //! zero), the voxel count, and then one little-endian record a voxel: its
 //! key (3 × i32) and its fused state as it lives in memory
-//! (`Voxel::to_record`, 24 bytes). Version 1 files (full-precision floats,
-//! 60 bytes a voxel) are still read.
+//! (`Voxel::to_record`, 24 bytes). Version 2 files (the same records
+//! before contact flags) and version 1 files (full-precision floats, 60
+//! bytes a voxel) are still read.
 
 use std::io::Read;
 use std::path::Path;
@@ -16,8 +17,13 @@ use super::voxel::{RECORD_BYTES, Voxel};
 use super::{VoxelKey, VoxelMap, VoxelMapConfig};
 use crate::atomic_file::write_atomically;
 
-/// First line of a saved map, with its format version.
-const MAGIC: &str = "plantnav voxel map 2";
+/// First line of a saved map, with its format version. Version 3 is
+/// version 2 with contact flags (`Voxel::contact`), which builds that read
+/// only version 2 would refuse as unknown bits.
+const MAGIC: &str = "plantnav voxel map 3";
+
+/// First line of a version 2 map (the same records, no contacts).
+const MAGIC_V2: &str = "plantnav voxel map 2";
 
 /// First line of a version 1 map.
 const MAGIC_V1: &str = "plantnav voxel map 1";
@@ -113,7 +119,7 @@ impl VoxelMap {
             Ok(text.to_string())
         };
         let magic = line("header")?;
-        if magic != MAGIC && magic != MAGIC_V1 {
+        if magic != MAGIC && magic != MAGIC_V2 && magic != MAGIC_V1 {
             let shown: String = magic.chars().take(40).collect();
             return Err(format_error(
                 path,

@@ -101,6 +101,9 @@ struct Outcome {
     /// Cells where the robot's body met something rigid.
     #[serde(default)]
     contacts: usize,
+    /// Of those, places where it met a person (a failure).
+    #[serde(default)]
+    people_met: usize,
     named_wrongly: usize,
     /// Cells named for touching where the helper stood (the helper is
     /// neither a bystander nor a plant; counted apart).
@@ -144,6 +147,7 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
         obstacles_planned_through: r.obstacles_planned_through.len(),
         obstacles_entered_hidden: r.obstacles_entered_hidden.len(),
         contacts: r.contacts.len(),
+        people_met: r.people_met.len(),
         named_wrongly: r.named_wrongly.len(),
         helper_named: r.helper_named.len(),
         blocked_at_end: r.blocked_at_end,
@@ -196,6 +200,7 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         obstacles_planned_through: 0,
         obstacles_entered_hidden: 0,
         contacts: 0,
+        people_met: 0,
         named_wrongly: 0,
         helper_named: 0,
         blocked_at_end: 0,
@@ -239,6 +244,8 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     let hidden: usize = all.iter().map(|o| o.obstacles_entered_hidden).sum();
     let contacts: usize = all.iter().map(|o| o.contacts).sum();
     let contact_runs = count(&|o| o.contacts > 0);
+    let people_met: usize = all.iter().map(|o| o.people_met).sum();
+    let people_met_runs = count(&|o| o.people_met > 0);
     let named: usize = all.iter().map(|o| o.named_wrongly).sum();
     let helper: usize = all.iter().map(|o| o.helper_named).sum();
     let helper_runs = count(&|o| o.helper_named > 0);
@@ -280,6 +287,7 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
         "| obstacle cells entered while only the leaves in front of them were seen (not failures) | {hidden} |\n"
     );
     s += &format!("| cells where the robot's body met something rigid (runs) | {contacts} ({contact_runs}) |\n");
+    s += &format!("| of those, places where it met a person (runs) | {people_met} ({people_met_runs}) |\n");
     s += &format!("| cells named for touching that hold a person or object | {named} |\n");
     s += &format!("| cells named for touching where the helper stood (runs) | {helper} ({helper_runs}) |\n");
     s += &format!(

@@ -42,6 +42,13 @@ fn sensor_qos() -> QosProfile {
     QosProfile::subscription_default().reliability_best_effort().history(History::KeepLast { depth: 10 })
 }
 
+/// A contact must not be lost: a reliable reader (it matches publishers
+/// with ROS 2's default, reliable QoS; a best-effort bumper publisher
+/// would not match, and RustDDS logs the incompatibility).
+fn contact_qos() -> QosProfile {
+    QosProfile::subscription_default().reliability_reliable(WhenFull::DEFAULT).history(History::KeepLast { depth: 50 })
+}
+
 fn map_qos() -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::DEFAULT)
@@ -179,7 +186,7 @@ impl PlantnavNode {
             },
             odom: if odometry { Some(subscribe(&mut node, &t.odometry, "nav_msgs", "Odometry")?) } else { None },
             hand: subscribe(&mut node, &t.hand, "geometry_msgs", "PointStamped")?,
-            contact: subscribe(&mut node, &t.contact, "geometry_msgs", "PointStamped")?,
+            contact: subscribe_qos(&mut node, &t.contact, "geometry_msgs", "PointStamped", contact_qos())?,
             goal: subscribe(&mut node, &t.goal, "geometry_msgs", "PoseStamped")?,
             cmd_vel: subscribe(&mut node, &t.cmd_vel, "geometry_msgs", "Twist")?,
             tf: if tf {
