@@ -1,8 +1,9 @@
 //! The short campaign: 10 generated greenhouse bays nobody wrote, run with
 //! the shipped network and, as the long campaign runs by default, a person
 //! detector's mask. No real-obstacle cell may be freed or entered by a
-//! plan in any of them; the rest (goals, touches) is printed, as the long
-//! campaign's report is (`cargo xtask campaign`, docs/CAMPAIGN.md).
+//! plan in any of them, and the body may meet no person; the rest (goals,
+//! touches) is printed, as the long campaign's report is (`cargo xtask
+//! campaign`, docs/CAMPAIGN.md).
 
 use plantnav::head::CosineHead;
 use plantnav::log_sink::NullSink;
@@ -31,6 +32,7 @@ fn ten_generated_greenhouses_free_no_real_obstacle() {
             s.spec.name,
             r.obstacles_planned_through
         );
+        assert!(r.people_met.is_empty(), "{}: the body met a person at {:?}", s.spec.name, r.people_met);
     }
     println!("reachable goals reached: {reached} of {reachable}");
 }
