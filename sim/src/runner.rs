@@ -801,8 +801,7 @@ impl<'a> Run<'a> {
     fn against_a_contact(&self) -> bool {
         let costmap = self.nav.costmap();
         let here = costmap.cost_at(self.robot.x, self.robot.y).unwrap_or(NO_INFORMATION);
-        let [l, w] = self.scenario.spec.robot.body.footprint;
-        let reach = l.hypot(w) / 2.0 + costmap.geometry().resolution;
+        let reach = self.scenario.spec.robot.body.circumscribed_radius() + costmap.geometry().resolution;
         (INSCRIBED_INFLATED_OBSTACLE..=LETHAL_OBSTACLE).contains(&here)
             && self.report.contacts.iter().any(|c| (c[0] - self.robot.x).hypot(c[1] - self.robot.y) <= reach)
     }
