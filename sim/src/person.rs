@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::world::{person_shapes, rest_hand};
+use crate::world::{ARM_RADIUS_M, person_shapes, rest_hand, right_shoulder};
 use crate::{CameraRig, Primitive, SimError, World};
 
 /// The person's behaviour in a scenario.
@@ -68,6 +68,10 @@ pub struct Person {
     dwell_left: f64,
     active: bool,
     named_left: usize,
+    /// Whether the last queued touch is one the robot named.
+    named_pending: bool,
+    /// A disc (centre, radius) the person does not step into: a moving robot.
+    keep_clear: Option<([f64; 2], f64)>,
 }
 
 /// The longest a person rests a hand on one part, seconds.
@@ -75,6 +79,11 @@ pub const MAX_DWELL_S: f64 = 600.0;
 
 /// The most waypoints and touches a person's list may hold.
 const MAX_POINTS: usize = 1000;
+
+/// How much of the arm next to the hand does not hide it, metres: a pose
+/// detector places the hand at the end of a forearm it sees (the hand is
+/// found by the arm that leads to it, as OpenPose-style detectors do).
+pub const FOREARM_M: f64 = 0.3;
 
 impl PersonSpec {
     /// Checks speeds, durations and that every point is finite and inside
@@ -124,6 +133,8 @@ impl Person {
             dwell_left: 0.0,
             active,
             named_left: spec_named,
+            named_pending: false,
+            keep_clear: None,
         })
     }
 
@@ -142,9 +153,31 @@ impl Person {
     pub fn touch_named_part(&mut self, part: Point3<f64>) {
         if self.named_left > 0 {
             self.named_left -= 1;
+            self.named_pending = true;
             self.spec.touch.push([part.x, part.y, part.z]);
             self.active = true;
         }
+    }
+
+    /// Drops a named touch not yet begun, as a person told "never mind"
+    /// would (the robot found its way without it): they stay where they
+    /// stand. `true` when one was dropped.
+    pub fn withdraw_named_part(&mut self) -> bool {
+        let queued = self.named_pending && self.dwell_left == 0.0 && self.next_touch + 1 == self.spec.touch.len();
+        if queued {
+            self.spec.touch.pop();
+            self.named_left += 1;
+            self.named_pending = false;
+            self.home = [self.position.x, self.position.y];
+        }
+        queued
+    }
+
+    /// Keeps the person out of a disc (a moving robot, with room to spare)
+    /// on their next steps; `None` lets them walk anywhere. People do not
+    /// walk into a machine that is moving, nor up to it from behind.
+    pub fn keep_clear_of(&mut self, disc: Option<([f64; 2], f64)>) {
+        self.keep_clear = disc;
     }
 
     /// Makes `to` the place the person goes back to and stays, and sends
@@ -204,6 +237,7 @@ impl Person {
             if self.dwell_left <= 0.0 {
                 self.dwell_left = 0.0;
                 self.next_touch += 1;
+                self.named_pending = false;
             }
             return;
         }
@@ -216,15 +250,42 @@ impl Person {
             return;
         }
         let stepped = (self.spec.speed * dt).min(dist - reach);
-        self.position += flat / dist * stepped;
+        self.move_by(flat / dist * stepped);
+    }
+
+    /// Moves by `d` unless that steps closer into the disc to keep clear
+    /// of (the person waits instead); `true` when moved.
+    fn move_by(&mut self, d: Vector3<f64>) -> bool {
+        let next = self.position + d;
+        if let Some((c, r)) = self.keep_clear {
+            let from = |p: &Point3<f64>| (p.x - c[0]).hypot(p.y - c[1]);
+            if from(&next) < r && from(&next) < from(&self.position) {
+                return false;
+            }
+        }
+        self.position = next;
+        true
+    }
+
+    /// Whether what hides the hand from `cam` is the person's own forearm
+    /// (the last [`FOREARM_M`] of the arm that reaches to it).
+    fn forearm_in_front(&self, world: &World, cam: &Point3<f64>, hand: &Point3<f64>) -> bool {
+        let d = hand - cam;
+        let Some(hit) = world.cast_ray(cam, &(d / d.norm()), d.norm()) else { return false };
+        let at = cam + d / d.norm() * hit.toi;
+        let shoulder = right_shoulder(self.position);
+        let arm = hand - shoulder;
+        let t = ((at - shoulder).dot(&arm) / arm.norm_squared()).clamp(0.0, 1.0);
+        let on_arm = (at - (shoulder + arm * t)).norm() <= ARM_RADIUS_M + 1e-3;
+        on_arm && (1.0 - t) * arm.norm() <= FOREARM_M
     }
 
     /// One step towards `to`; `true` once there.
     fn walk_to(&mut self, to: [f64; 2], dt: f64) -> bool {
         let d = Vector3::new(to[0] - self.position.x, to[1] - self.position.y, 0.0);
         let dist = d.norm();
-        if dist > 1e-6 {
-            self.position += d / dist * (self.spec.speed * dt).min(dist);
+        if dist > 1e-6 && !self.move_by(d / dist * (self.spec.speed * dt).min(dist)) {
+            return false;
         }
         dist <= self.spec.speed * dt
     }
@@ -243,15 +304,16 @@ impl Person {
 
     /// What a pose detector sees of the right hand in this camera: its
     /// pixel with Gaussian noise and a confidence, or `None` when the hand
-    /// is out of view or hidden behind something (`world` must hold the
-    /// person's own shapes, which do not hide the hand).
+    /// is out of view or hidden behind something (`world` holds the
+    /// person's own shapes: their body hides the hand, their forearm does
+    /// not, see [`FOREARM_M`]).
     pub fn detect_hand(&self, world: &World, rig: &CameraRig, index: u64) -> Option<HandKeypoint> {
         let hand = self.hand();
         let p_c = rig.t_map_camera.inverse() * hand;
         let (u, v) = rig.intrinsics.project(&p_c)?;
         let cam = Point3::from(rig.t_map_camera.translation.vector);
         // The hand ball has radius 0.045: a hit within that of its centre is the hand.
-        if !world.visible(&cam, &hand, 0.06) {
+        if !world.visible(&cam, &hand, 0.06) && !self.forearm_in_front(world, &cam, &hand) {
             return None;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(0x4a4d ^ index);

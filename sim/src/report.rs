@@ -372,6 +372,16 @@ impl TruthCheck {
     pub fn part(&self, part: Part) -> Option<f64> {
         self.part_as_plant[part.index() as usize]
     }
+
+    /// The artificial-object kinds of which more than `min_share` of the
+    /// pixels are called plant, with that share ([`Part::ALL`] order).
+    pub fn objects_called_plant(&self, min_share: f64) -> Vec<(Part, f64)> {
+        Part::ALL
+            .iter()
+            .filter(|p| p.class() == SemanticClass::ArtificialObject)
+            .filter_map(|&p| self.part(p).filter(|&s| s > min_share).map(|s| (p, s)))
+            .collect()
+    }
 }
 
 impl std::fmt::Display for TruthCheck {
@@ -382,7 +392,14 @@ impl std::fmt::Display for TruthCheck {
             self.plant_as_plant * 100.0,
             self.obstacle_as_plant * 100.0,
             self.ground_as_plant * 100.0
-        )
+        )?;
+        // Which objects, where any is called plant.
+        let parts: Vec<String> =
+            self.objects_called_plant(0.0).iter().map(|(p, s)| format!("{} {:.1} %", p.name(), s * 100.0)).collect();
+        if !parts.is_empty() {
+            write!(f, " ({})", parts.join(", "))?;
+        }
+        Ok(())
     }
 }
 

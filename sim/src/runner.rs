@@ -239,6 +239,10 @@ const PERSON_RADIUS: f64 = 0.35;
 /// How far a helper in the robot's way steps from it and its relaxed path, metres.
 const ASIDE_M: f64 = 0.9;
 
+/// How far people keep from a moving robot's circumscribed circle, metres
+/// (their body's half width and a step to spare).
+const YIELD_M: f64 = 0.5;
+
 impl Judge {
     fn new(scenario: &Scenario, world: &World, g: &CostmapGeometry) -> Self {
         let band = scenario.spec.costmap.plant_layer;
@@ -444,6 +448,7 @@ impl<'a> Run<'a> {
             PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
             PlanOutcome::Blocked(_) => (0.0, self.turn_to_blockage().unwrap_or(0.0)),
         };
+        self.withdraw_touch(&outcome, t);
         self.ask_for_touch(world_now, &rig, &outcome, t);
         self.clear_the_way(world, &outcome, t);
         let moved = self.robot.drive(world_now, v, omega, dt);
@@ -452,6 +457,10 @@ impl<'a> Run<'a> {
             eprintln!("{}", self.trace_line(t, (v, omega), moved, &outcome));
         }
         if let Some(p) = &mut self.person {
+            // People keep their distance from a machine that moves.
+            let moving = v != 0.0 || omega != 0.0;
+            let reach = self.scenario.spec.robot.body.circumscribed_radius() + YIELD_M;
+            p.keep_clear_of(moving.then_some(([self.robot.x, self.robot.y], reach)));
             p.step(dt);
         }
         if let Some(NavEvent::Stuck(e)) = self.nav.check_progress(v, omega)? {
@@ -827,6 +836,16 @@ impl<'a> Run<'a> {
             EventLevel::Info,
             &format!("t {t:.1} s: the person goes to touch the plant at ({:.2}, {:.2}, {:.2})", part.x, part.y, part.z),
         );
+    }
+
+    /// A robot that found its way again tells the helper on the way to a
+    /// part it named not to touch it: they stop where they are, rather than
+    /// walk on into the way it now takes.
+    fn withdraw_touch(&mut self, outcome: &PlanOutcome, t: f64) {
+        let (PlanOutcome::Path(_), Some(p)) = (outcome, &mut self.person) else { return };
+        if p.withdraw_named_part() {
+            self.nav.sink().event(EventLevel::Info, &format!("t {t:.1} s: the robot found its way: no touch needed"));
+        }
     }
 
     /// A helper who stands where the robot is blocked steps out of its

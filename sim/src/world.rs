@@ -548,6 +548,14 @@ pub fn rest_hand(feet: Point3<f64>) -> Point3<f64> {
     Point3::new(feet.x + 0.05, feet.y - 0.25, 0.85)
 }
 
+/// The radius of a person's arms, metres.
+pub const ARM_RADIUS_M: f64 = 0.045;
+
+/// Where a standing person's right shoulder is (the touching arm starts there).
+pub fn right_shoulder(feet: Point3<f64>) -> Point3<f64> {
+    Point3::new(feet.x, feet.y - 0.22, 1.42)
+}
+
 /// A standing person at `feet` (legs, torso, head, arms; artificial_object,
 /// not traversable); with `hand`, the right arm reaches to that point.
 pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut Vec<Primitive>) {
@@ -571,13 +579,19 @@ pub fn person_shapes(feet: Point3<f64>, hand: Option<Point3<f64>>, prims: &mut V
         clothes,
     );
     push(prims, pose_at([feet.x, feet.y, 1.68]), SharedShape::new(Ball::new(0.11)), Part::Person, skin);
-    let shoulder = at(0.0, -0.22, 1.42);
+    let shoulder = right_shoulder(feet);
     let hand = hand.unwrap_or(rest_hand(feet));
-    push(prims, Isometry3::identity(), SharedShape::new(Capsule::new(shoulder, hand, 0.045)), Part::Person, clothes);
     push(
         prims,
         Isometry3::identity(),
-        SharedShape::new(Capsule::new(at(0.0, 0.22, 1.42), at(0.05, 0.25, 0.85), 0.045)),
+        SharedShape::new(Capsule::new(shoulder, hand, ARM_RADIUS_M)),
+        Part::Person,
+        clothes,
+    );
+    push(
+        prims,
+        Isometry3::identity(),
+        SharedShape::new(Capsule::new(at(0.0, 0.22, 1.42), at(0.05, 0.25, 0.85), ARM_RADIUS_M)),
         Part::Person,
         clothes,
     );

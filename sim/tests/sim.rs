@@ -238,15 +238,9 @@ fn every_part_label_agrees_with_its_class() {
     }
 }
 
-#[test]
-fn the_hand_is_seen_only_when_visible() {
-    // An open floor with a tall crate at x = 3..3.4.
-    let world: WorldSpec =
-        toml::from_str("[[objects]]\nkind = \"box\"\nat = [3.2, 0.0]\nsize = [0.4, 1.0, 1.8]\n").unwrap();
-    let world = world.build().unwrap();
-    let robot = Robot::new(RobotSpec::default(), [0.0, 0.0, 0.0]);
-    let rig = rig(&robot);
-    let spec = |start: [f64; 2], touch: [f64; 3]| PersonSpec {
+/// A person at `start` who walks up to `touch` and rests a hand there for 5 s.
+fn one_touch(start: [f64; 2], touch: [f64; 3]) -> PersonSpec {
+    PersonSpec {
         start,
         walk: Vec::new(),
         touch: vec![touch],
@@ -255,7 +249,18 @@ fn the_hand_is_seen_only_when_visible() {
         wait_for_stuck: false,
         touch_named: 0,
         keypoint_noise_px: 1.0,
-    };
+    }
+}
+
+#[test]
+fn the_hand_is_seen_only_when_visible() {
+    // An open floor with a tall crate at x = 3..3.4.
+    let world: WorldSpec =
+        toml::from_str("[[objects]]\nkind = \"box\"\nat = [3.2, 0.0]\nsize = [0.4, 1.0, 1.8]\n").unwrap();
+    let world = world.build().unwrap();
+    let robot = Robot::new(RobotSpec::default(), [0.0, 0.0, 0.0]);
+    let rig = rig(&robot);
+    let spec = one_touch;
     // Walk up and put the hand on the part (dwell 5 s: still touching after 2 s).
     let walk = |mut p: Person| {
         for _ in 0..20 {
@@ -277,6 +282,71 @@ fn the_hand_is_seen_only_when_visible() {
     let p = walk(Person::new(spec([-2.0, 0.5], [-2.0, 0.0, 0.7])).unwrap());
     assert!(seen(&p).is_none());
     assert!(Person::new(PersonSpec { speed: -1.0, ..spec([0.0, 0.0], [0.0, 0.0, 0.0]) }).is_err());
+}
+
+#[test]
+fn the_own_forearm_does_not_hide_the_hand_and_the_legs_do() {
+    // A touch low in front of the camera, the helper standing between: the
+    // arm reaches down along the line of sight, its forearm 8 cm in front
+    // of the hand (as in `campaign_1_00011`, 6.5 cm there).
+    let empty = toml::from_str::<WorldSpec>("").unwrap().build().unwrap();
+    let robot = Robot::new(RobotSpec::default(), [0.0, 0.0, 0.0]);
+    let rig = rig(&robot);
+    let cam = Point3::from(rig.t_map_camera.translation.vector);
+    let person = |start: [f64; 2], touch: [f64; 3]| {
+        let mut p = Person::new(one_touch(start, touch)).unwrap();
+        for _ in 0..20 {
+            p.step(0.1);
+        }
+        assert!(p.touching().is_some());
+        p
+    };
+    let p = person([-0.4, 0.0], [0.8, 0.0, 0.15]);
+    let world = empty.with_extra(&p.shapes()).unwrap();
+    assert!(!world.visible(&cam, &p.hand(), 0.06), "the forearm must lie in front of the hand");
+    assert!(p.detect_hand(&world, &rig, 0).is_some());
+    // Standing between the camera and a hand at knee height: a leg hides it.
+    let p = person([0.5, 0.1], [1.45, 0.1, 0.5]);
+    let world = empty.with_extra(&p.shapes()).unwrap();
+    assert!(rig.intrinsics.project(&(rig.t_map_camera.inverse() * p.hand())).is_some(), "in view");
+    assert!(p.detect_hand(&world, &rig, 0).is_none());
+}
+
+#[test]
+fn people_do_not_walk_into_a_moving_robot_and_a_withdrawn_touch_is_not_made() {
+    let spec = PersonSpec {
+        touch: Vec::new(),
+        dwell: 1.0,
+        wait_for_stuck: true,
+        touch_named: 2,
+        ..one_touch([0.0; 2], [0.0; 3])
+    };
+    let mut p = Person::new(spec).unwrap();
+    assert!(p.wants_named_part());
+    p.touch_named_part(Point3::new(3.0, 0.0, 0.5));
+    // A robot moving at x = 1.5 is kept clear of by 0.8 m: the person waits.
+    p.keep_clear_of(Some(([1.5, 0.0], 0.8)));
+    for _ in 0..20 {
+        p.step(0.1);
+    }
+    let x = p.position().x;
+    assert!((0.6..0.71).contains(&x), "stopped at the disc's edge, at {x}");
+    // Walking away from it is never held back.
+    assert!(p.withdraw_named_part(), "the touch was not begun");
+    assert!(!p.withdraw_named_part(), "nothing left to withdraw");
+    assert!(p.wants_named_part(), "the withdrawn touch is not used up");
+    p.keep_clear_of(None);
+    for _ in 0..30 {
+        p.step(0.1);
+    }
+    assert!((p.position().x - x).abs() < 1e-9, "told not to touch, they stay where they stood");
+    // A touch under way is not withdrawn.
+    p.touch_named_part(Point3::new(1.0, 0.0, 0.5));
+    for _ in 0..5 {
+        p.step(0.1);
+    }
+    assert!(p.touching().is_some());
+    assert!(!p.withdraw_named_part());
 }
 
 #[test]

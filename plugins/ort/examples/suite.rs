@@ -16,13 +16,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
-use plantnav::frame::SemanticClass;
 use plantnav::head::{CosineHead, RowOrigin};
 use plantnav::imprint::ImprintMethod;
 use plantnav::log_sink::NullSink;
 use plantnav::refine::GuardDecision;
 use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
-use plantnav_sim::Part;
 use plantnav_sim::runner::{RunOptions, TruthCheck, run_with_model};
 use plantnav_sim::scenario::{ModelSpec, Scenario};
 
@@ -178,11 +176,8 @@ fn main() -> ExitCode {
 /// The share of artificial-object pixels called plant on the last touch
 /// frame, with the parts above 0.5 % named (e.g. `12.6 (person 30.1)`).
 fn collateral_by_part(c: &TruthCheck) -> String {
-    let named: Vec<String> = Part::ALL
-        .iter()
-        .filter(|p| p.class() == SemanticClass::ArtificialObject)
-        .filter_map(|&p| c.part(p).filter(|&s| s > 0.005).map(|s| format!("{} {:.1}", p.name(), s * 100.0)))
-        .collect();
+    let named: Vec<String> =
+        c.objects_called_plant(0.005).iter().map(|(p, s)| format!("{} {:.1}", p.name(), s * 100.0)).collect();
     let total = format!("{:.1}", c.obstacle_as_plant * 100.0);
     if named.is_empty() { total } else { format!("{total} ({})", named.join(", ")) }
 }

@@ -8,7 +8,8 @@
 //! - `world/camera` — camera pose and pinhole; under it `rgb`, `depth`,
 //!   `segmentation` (classes, with an annotation context), `traversability`
 //!   and `hand` (the detected keypoint);
-//! - `world/voxels/<tx>_<ty>` — occupied voxels as boxes coloured by class,
+//! - `world/voxels/<tx>_<ty>` — occupied voxels as boxes coloured by class
+//!   (what the robot's body met in [`CONTACT_COLOUR`]),
 //!   one entity per 1 m tile, re-logged only when a column in it changed;
 //! - `world/costmap` — the costmap as a textured quad; `costmap` — as an image;
 //! - `world/robot` (pose) and `world/robot/footprint`, `world/path`;
@@ -40,6 +41,10 @@ const TILE: f64 = 1.0;
 
 /// Class colours, in channel order (plant, artificial_object, ground).
 pub const CLASS_COLOURS: [[u8; 3]; NUM_CLASSES] = [[40, 200, 40], [220, 50, 50], [150, 150, 150]];
+
+/// The colour of voxels the robot's body met (lethal whatever their class:
+/// one never seen has a uniform class, which would draw as plant).
+pub const CONTACT_COLOUR: [u8; 3] = [230, 0, 230];
 
 /// The label imprinted rows are shown with in the segmentation's annotation context.
 pub const IMPRINTED_PLANT_LABEL: u16 = 3;
@@ -280,7 +285,7 @@ impl LogSink for RerunSink {
             for (key, v) in voxels.into_iter().filter(|(_, v)| v.occupancy() > occupied) {
                 let c = map.centre_of(key);
                 centres.push([c.x as f32, c.y as f32, c.z as f32]);
-                let [r, g, b] = CLASS_COLOURS[v.class() as usize];
+                let [r, g, b] = if v.contact() { CONTACT_COLOUR } else { CLASS_COLOURS[v.class() as usize] };
                 colours.push(rerun::Color::from_rgb(r, g, b));
             }
             let boxes = rerun::Boxes3D::from_centers_and_half_sizes(centres.clone(), vec![[half; 3]; centres.len()])

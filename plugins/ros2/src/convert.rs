@@ -321,26 +321,40 @@ fn class_colour(class: SemanticClass, traversable: bool) -> ColorRGBA {
     ColorRGBA { r, g, b, a: 1.0 }
 }
 
+/// Marker colour of what the robot's body met (lethal whatever its class).
+const CONTACT_COLOUR: ColorRGBA = ColorRGBA { r: 0.9, g: 0.0, b: 0.9, a: 1.0 };
+
 /// The occupied voxels as one `CUBE_LIST` marker per class (namespace
-/// `plantnav/<class>`), after a `DELETEALL` so that stale cubes vanish.
+/// `plantnav/<class>`), and what the body met as `plantnav/contact`, after
+/// a `DELETEALL` so that stale cubes vanish.
 pub fn voxel_markers(map: &VoxelMap, frame_id: &str, stamp: f64, traversable_threshold: f64) -> MarkerArray {
     let header = Header { stamp: time_of(stamp), frame_id: frame_id.into() };
     let occupied = map.config().sensor.occupied_threshold;
     let s = map.voxel_size();
-    let groups: [(SemanticClass, bool, &str); 4] = [
-        (SemanticClass::Plant, true, "plantnav/plant_traversable"),
-        (SemanticClass::Plant, false, "plantnav/plant"),
-        (SemanticClass::ArtificialObject, false, "plantnav/artificial_object"),
-        (SemanticClass::Ground, false, "plantnav/ground"),
+    // A contact voxel the camera never saw has a uniform class, which reads
+    // as (traversable) plant: it gets a group of its own.
+    let groups: [(Option<(SemanticClass, bool)>, &str); 5] = [
+        (Some((SemanticClass::Plant, true)), "plantnav/plant_traversable"),
+        (Some((SemanticClass::Plant, false)), "plantnav/plant"),
+        (Some((SemanticClass::ArtificialObject, false)), "plantnav/artificial_object"),
+        (Some((SemanticClass::Ground, false)), "plantnav/ground"),
+        (None, "plantnav/contact"),
     ];
     let mut markers = vec![Marker { header: header.clone(), action: Marker::DELETEALL, ..Marker::default() }];
-    for (id, (class, trav, ns)) in groups.iter().enumerate() {
+    for (id, (group, ns)) in groups.iter().enumerate() {
         let points: Vec<Point> = map
             .iter()
             .filter(|(_, v)| {
                 v.occupancy() > occupied
-                    && v.class() == *class
-                    && (*class != SemanticClass::Plant || (v.traversability() >= traversable_threshold) == *trav)
+                    && match group {
+                        None => v.contact(),
+                        Some((class, trav)) => {
+                            !v.contact()
+                                && v.class() == *class
+                                && (*class != SemanticClass::Plant
+                                    || (v.traversability() >= traversable_threshold) == *trav)
+                        }
+                    }
             })
             .map(|(k, _)| {
                 let c: Point3<f64> = map.centre_of(k);
@@ -355,7 +369,7 @@ pub fn voxel_markers(map: &VoxelMap, frame_id: &str, stamp: f64, traversable_thr
             action: Marker::ADD,
             pose: pose_of(&Isometry3::identity()),
             scale: Vector3 { x: s, y: s, z: s },
-            color: class_colour(*class, *trav),
+            color: group.map_or(CONTACT_COLOUR, |(class, trav)| class_colour(class, trav)),
             points,
             ..Marker::default()
         });
@@ -369,6 +383,18 @@ mod tests {
 
     fn image(encoding: &str, w: u32, h: u32, step: u32, data: Vec<u8>) -> Image {
         Image { height: h, width: w, encoding: encoding.into(), step, data, ..Image::default() }
+    }
+
+    #[test]
+    fn what_the_body_met_has_its_own_markers_never_the_plants() {
+        let mut map = VoxelMap::new(plantnav::voxel_map::VoxelMapConfig::default()).unwrap();
+        map.add_contact(&Point3::new(1.02, 0.02, 0.32), 0.0).unwrap();
+        let markers = voxel_markers(&map, "map", 0.0, 0.5).markers;
+        let count = |ns: &str| markers.iter().filter(|m| m.ns == ns).map(|m| m.points.len()).sum::<usize>();
+        assert_eq!(count("plantnav/contact"), 1);
+        assert_eq!(count("plantnav/plant_traversable") + count("plantnav/plant"), 0);
+        let contact = markers.iter().find(|m| m.ns == "plantnav/contact").unwrap();
+        assert_eq!(contact.color, CONTACT_COLOUR);
     }
 
     #[test]

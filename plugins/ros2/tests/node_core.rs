@@ -74,7 +74,8 @@ fn the_crate_is_lethal_the_floor_free_and_a_goal_inside_it_is_stuck() {
     assert_eq!(grid.header.frame_id, "map");
     assert_eq!((grid.info.width, grid.info.height), (120, 120));
     check_crate(grid);
-    assert!(out.iter().any(|o| matches!(o, Outgoing::Voxels(m) if m.markers.len() == 5)));
+    // DELETEALL, four class groups and what the body met.
+    assert!(out.iter().any(|o| matches!(o, Outgoing::Voxels(m) if m.markers.len() == 6)));
 
     // A goal on the crate's face: no path, and the event names cells there.
     let (_, expected) = crate_scene();
