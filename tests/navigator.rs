@@ -12,8 +12,8 @@ use plantnav::costmap::{LETHAL_OBSTACLE, PlantLayer};
 use plantnav::frame::SemanticClass;
 use plantnav::keyframes::Keyframe;
 use plantnav::navigator::{
-    BasePose, BlockingCause, NavEvent, Navigator, NavigatorConfig, NavigatorError, StuckReason, StuckReport,
-    TouchIgnoredReason,
+    BasePose, BlockingCause, NavEvent, Navigator, NavigatorConfig, NavigatorError, PERSON_FRINGE_M, StuckReason,
+    StuckReport, TouchIgnoredReason,
 };
 use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
 use plantnav::touch::HandKeypoint;
@@ -471,6 +471,61 @@ fn a_person_in_the_way_is_never_named_nor_touched() {
     nav.observe_output(k).unwrap();
     let e = nav.hand(&s.hand(), stamp).unwrap();
     assert!(matches!(e, Some(NavEvent::TouchIgnored { reason: TouchIgnoredReason::NothingTouched, .. })), "{e:?}");
+}
+
+#[test]
+fn the_fringe_beside_a_person_is_never_named_and_is_named_once_they_left() {
+    // Leaves across the whole floor, 2 m ahead; the detector's mask covers
+    // someone standing in them at y in [-0.3, 0.3], their outline missed
+    // (the mask ends there, the leaves go on). What the head calls
+    // artificial within PERSON_FRINGE_M of the person's cells is their
+    // fringe; beyond, the leaves are for a touch.
+    let leaves = LabelledBox::new([2.0, -1.2, 0.15], [2.3, 1.2, 0.5], SemanticClass::Plant, 0.2);
+    let s = RowEnd { scene: SyntheticScene::ground_only().with_box(leaves), ..row_end() };
+    let body = LabelledBox::new([1.99, -0.3, 0.0], [2.31, 0.3, 0.6], SemanticClass::ArtificialObject, 0.0);
+    // The synthetic leaves are a box: its face is flat.
+    let mut c = config();
+    c.refine.flat_surfaces.enabled = false;
+    let mut nav = s.navigator_with(c, 0);
+    let frame = |nav: &mut Navigator, i: u32, with_person: bool| {
+        let stamp = f64::from(i) * DT;
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+        let mut k = s.keyframe(stamp);
+        if with_person {
+            k.people = Some(body.mask_of(&k.depth, &k.intrinsics, &k.t_map_camera));
+        }
+        nav.observe_output(k).unwrap();
+    };
+    for i in 0..8 {
+        frame(&mut nav, i, true);
+    }
+    // On the leaves' front face: in the person, their fringe, beyond it.
+    let (x, inside, fringe, beyond) = (2.02, 0.275, 0.325, 0.475);
+    assert!(matches!(nav.cause_at(x, inside), Some(BlockingCause::Person { .. })), "{:?}", nav.cause_at(x, inside));
+    assert!(PERSON_FRINGE_M >= fringe - inside);
+    let beside = nav.cause_at(x, fringe).unwrap();
+    assert!(matches!(beside, BlockingCause::BesidePerson { .. }) && !beside.touchable(), "{beside:?}");
+    assert!(beside.to_string().contains("beside a person"), "{beside}");
+    let leaf = nav.cause_at(x, beyond).unwrap();
+    assert!(matches!(leaf, BlockingCause::Artificial { .. }) && leaf.touchable(), "{leaf:?}");
+    assert_eq!(nav.cause_at(99.0, 0.0), None, "outside the costmap");
+    // A stuck report looks at the fringe and never names it.
+    let stuck = StuckReport {
+        time: 1.0,
+        reason: StuckReason::NoPath,
+        blocking_cells: vec![(0, 0), (1, 0)],
+        blocking_points: vec![[x, fringe], [x, beyond]],
+        blocking_voxels: 2,
+        causes: vec![beside, leaf],
+    };
+    assert_eq!(stuck.touch_points().collect::<Vec<_>>(), vec![[x, beyond]]);
+    assert_eq!(stuck.look_points().count(), 2);
+    // They leave: once the map has seen their place without them, the
+    // fringe is leaves a touch can free.
+    for i in 8..20 {
+        frame(&mut nav, i, false);
+    }
+    assert!(nav.cause_at(x, fringe).unwrap().touchable(), "{:?}", nav.cause_at(x, fringe));
 }
 
 #[test]

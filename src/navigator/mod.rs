@@ -80,6 +80,12 @@ const CONTACT_STAMP_WINDOW_S: f64 = 5.0;
 /// A robot this far from where it got stuck faces a new blockage, metres.
 const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
 
+/// Artificial voxels this close to a cell where a person is are their
+/// fringe, metres: a detector's mask misses a few pixels of a body's
+/// outline (and the depth camera's registration shifts them), and the head
+/// calls what it misses artificial.
+pub const PERSON_FRINGE_M: f64 = 0.1;
+
 /// How far ahead of the robot's front a no-progress report looks, metres.
 const LOOKAHEAD: f64 = 0.2;
 
@@ -221,6 +227,13 @@ pub enum BlockingCause {
         /// Voxels on the face.
         voxels: usize,
     },
+    /// Voxels the head calls artificial within [`PERSON_FRINGE_M`] of a
+    /// cell where a person is: the fringe of their body, where the
+    /// detector's mask falls short of it. Never named for touching.
+    BesidePerson {
+        /// Voxels called artificial.
+        voxels: usize,
+    },
 }
 
 impl BlockingCause {
@@ -246,6 +259,7 @@ impl std::fmt::Display for BlockingCause {
             BlockingCause::Inflation => write!(f, "inflation of lethal cells nearby"),
             BlockingCause::Person { voxels } => write!(f, "{voxels} voxels where a person is"),
             BlockingCause::FlatFace { voxels } => write!(f, "{voxels} voxels on a flat face"),
+            BlockingCause::BesidePerson { voxels } => write!(f, "{voxels} voxels called artificial beside a person"),
         }
     }
 }
@@ -280,7 +294,9 @@ impl StuckReport {
     /// [`crate::voxel_map::VoxelMap::integrate`]). What a blocked robot
     /// turns to face.
     pub fn look_points(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
-        let looks = |c: &BlockingCause| c.touchable() || matches!(c, BlockingCause::Person { .. });
+        let looks = |c: &BlockingCause| {
+            c.touchable() || matches!(c, BlockingCause::Person { .. } | BlockingCause::BesidePerson { .. })
+        };
         self.blocking_points.iter().zip(&self.causes).filter(move |(_, c)| looks(c)).map(|(p, _)| *p)
     }
 }
@@ -426,6 +442,9 @@ pub struct Navigator<'s> {
     /// The cells of the last stuck report that a touch can free (none: no
     /// touch could help).
     named: Vec<(u32, u32)>,
+    /// The last stuck report's cells lethal by a person or beside one: once
+    /// one is a cell a touch can free (they left), the robot says so.
+    by_people: Vec<(u32, u32)>,
     path: Option<crate::planner::Path>,
     last_stamp: Option<f64>,
 }
@@ -500,6 +519,7 @@ impl<'s> Navigator<'s> {
             blocked_since: None,
             hand_seen: None,
             named: Vec::new(),
+            by_people: Vec::new(),
             path: None,
             last_stamp: None,
             config,
@@ -751,7 +771,14 @@ impl<'s> Navigator<'s> {
                     && !self.named.is_empty()
                     && self.named.iter().all(|&(i, j)| master.cost(i, j) != LETHAL_OBSTACLE);
                 let helpless = self.named.is_empty();
-                let cells = if self.stuck.is_none() || helpless || stale {
+                // A person who stood in the way left: what they hid or
+                // stood beside may be for a touch now.
+                let left = self.stuck.is_some()
+                    && self
+                        .by_people
+                        .iter()
+                        .any(|&(i, j)| b.blocking_cells.contains(&(i, j)) && self.blocking_cause(i, j).touchable());
+                let cells = if self.stuck.is_none() || helpless || stale || left {
                     self.touchable_blockage(&b.blocking_cells)?
                 } else {
                     b.blocking_cells.clone()
@@ -759,7 +786,7 @@ impl<'s> Navigator<'s> {
                 // Reported stuck with nothing a touch could free (a person
                 // in the way, say): say so again once a touch can help.
                 let again = self.stuck.is_some()
-                    && (stale || helpless && cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable()));
+                    && (stale || left || helpless && cells.iter().any(|&(i, j)| self.blocking_cause(i, j).touchable()));
                 if self.stuck.is_none() || again {
                     events.push(self.raise_stuck(StuckReason::NoPath, &cells, time));
                 }
@@ -861,8 +888,11 @@ impl<'s> Navigator<'s> {
             }
         }
         let report = self.stuck_report(reason, cells, time);
-        self.named =
-            report.blocking_cells.iter().zip(&report.causes).filter(|(_, c)| c.touchable()).map(|(c, _)| *c).collect();
+        let with = |f: fn(&BlockingCause) -> bool| -> Vec<(u32, u32)> {
+            report.blocking_cells.iter().zip(&report.causes).filter(|(_, c)| f(c)).map(|(c, _)| *c).collect()
+        };
+        self.named = with(BlockingCause::touchable);
+        self.by_people = with(|c| matches!(c, BlockingCause::Person { .. } | BlockingCause::BesidePerson { .. }));
         self.sink.event(EventLevel::Warning, &describe_stuck(&report));
         NavEvent::Stuck(report)
     }
@@ -886,6 +916,14 @@ impl<'s> Navigator<'s> {
             .sum();
         let causes = cells.iter().map(|&(i, j)| self.blocking_cause(i, j)).collect();
         StuckReport { time, reason, blocking_cells: cells.to_vec(), blocking_points: points, blocking_voxels, causes }
+    }
+
+    /// Why the cell at map point `(x, y)` costs what it does, as a stuck
+    /// report would say it (`None` outside the costmap): what an operator's
+    /// tool asks about a cell it shows.
+    pub fn cause_at(&self, x: f64, y: f64) -> Option<BlockingCause> {
+        let (i, j) = self.costmap().geometry().world_to_cell(x, y)?;
+        Some(self.blocking_cause(i, j))
     }
 
     /// Why cell `(i, j)` costs what it does.
@@ -917,8 +955,21 @@ impl<'s> Navigator<'s> {
         match (e.artificial, e.untraversable_plant) {
             (0, 0) => BlockingCause::Inflation,
             (0, n) => BlockingCause::UntraversablePlant { voxels: n, traversability: e.min_traversability },
+            (n, _) if self.person_near(&layer, i, j) => BlockingCause::BesidePerson { voxels: n },
             (n, _) => BlockingCause::Artificial { voxels: n },
         }
+    }
+
+    /// Whether a cell within [`PERSON_FRINGE_M`] of cell `(i, j)` holds
+    /// voxels where a person is.
+    fn person_near(&self, layer: &PlantLayer, i: u32, j: u32) -> bool {
+        let g = *self.costmap().geometry();
+        let k = (PERSON_FRINGE_M / g.resolution).round() as i64;
+        (-k..=k).flat_map(|di| (-k..=k).map(move |dj| (di, dj))).any(|(di, dj)| {
+            let (ii, jj) = (i64::from(i) + di, i64::from(j) + dj);
+            let inside = ii >= 0 && jj >= 0 && ii < i64::from(g.width) && jj < i64::from(g.height);
+            inside && (di, dj) != (0, 0) && layer.explain_cell(&self.map, &g, ii as u32, jj as u32).person > 0
+        })
     }
 
     /// Costly cells under the robot's front half and [`LOOKAHEAD`] ahead of it.
@@ -1274,6 +1325,7 @@ pub fn describe_stuck(e: &StuckReport) -> String {
             BlockingCause::Person { .. } => "a person",
             BlockingCause::FlatFace { .. } => "a flat face",
             BlockingCause::Contact { .. } => "met by the robot",
+            BlockingCause::BesidePerson { .. } => "beside a person",
         };
         match counts.iter_mut().find(|(n, _)| n == name) {
             Some((_, k)) => *k += 1,

@@ -7,7 +7,9 @@
 //! Events are `std_msgs/String` carrying one JSON object each, with an
 //! `"event"` field:
 //! - `{"event": "goal", "x", "y"}` — a goal was accepted;
-//! - `{"event": "stuck", "stamp", "reason": "no_path" | "no_progress", "blocking_points": [[x, y], …]}`
+//! - `{"event": "stuck", "stamp", "reason": "no_path" | "no_progress", "blocking_points": [[x, y], …],
+//!   "causes": ["12 voxels called artificial", …] (why each is lethal), "touch_points": [[x, y], …]
+//!   (those a touch can free: what to ask a person to touch)}`
 //!   — no path to the goal; the cells (map frame, metres) that block it;
 //! - `{"event": "unstuck", "stamp", "path_length"}` — a path exists again;
 //! - `{"event": "refined", "stamp", "method", "guard", "row", "interaction_pixels", "replayed_frames",
@@ -484,6 +486,8 @@ fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
             "event": "stuck", "stamp": r.time,
             "reason": match r.reason { StuckReason::NoPath => "no_path", StuckReason::NoProgress => "no_progress" },
             "blocking_points": r.blocking_points,
+            "causes": r.causes.iter().map(ToString::to_string).collect::<Vec<_>>(),
+            "touch_points": r.touch_points().collect::<Vec<_>>(),
         }),
         NavEvent::Unstuck { time, path_length } => {
             json!({ "event": "unstuck", "stamp": time, "path_length": path_length })

@@ -157,6 +157,11 @@ fn the_node_raises_the_events_the_runner_raised() {
         for (a, b) in points.iter().zip(&runner.blocking_points) {
             assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9, "{a:?} vs {b:?}");
         }
+        // The same reason for each, and the same cells to touch.
+        let causes: Vec<String> = serde_json::from_value(node["causes"].clone()).unwrap();
+        assert_eq!(causes, runner.causes.iter().map(ToString::to_string).collect::<Vec<_>>());
+        let touch: Vec<[f64; 2]> = serde_json::from_value(node["touch_points"].clone()).unwrap();
+        assert_eq!(touch.len(), runner.touch_points().count());
     }
     let refined = of("refined");
     assert_eq!(refined.len(), report.refine_reports.len(), "node {refined:?}\nrunner {report}");
