@@ -475,14 +475,14 @@ fn a_person_in_the_way_is_never_named_nor_touched() {
 
 #[test]
 fn the_fringe_beside_a_person_is_never_named_and_is_named_once_they_left() {
-    // Leaves across the whole floor, 2 m ahead; the detector's mask covers
-    // someone standing in them at y in [-0.3, 0.3], their outline missed
-    // (the mask ends there, the leaves go on). What the head calls
-    // artificial within PERSON_FRINGE_M of the person's cells is their
-    // fringe; beyond, the leaves are for a touch.
+    // Leaves across the whole floor, 2 m ahead (hanging above the floor
+    // layer); the detector's mask covers someone standing in them at y in
+    // [-0.35, 0.1], their outline missed (the mask ends there, the leaves
+    // go on). What the head calls artificial within PERSON_FRINGE_M of the
+    // person's cells is their fringe; beyond, the leaves are for a touch.
     let leaves = LabelledBox::new([2.0, -1.2, 0.15], [2.3, 1.2, 0.5], SemanticClass::Plant, 0.2);
     let s = RowEnd { scene: SyntheticScene::ground_only().with_box(leaves), ..row_end() };
-    let body = LabelledBox::new([1.99, -0.3, 0.0], [2.31, 0.3, 0.6], SemanticClass::ArtificialObject, 0.0);
+    let body = LabelledBox::new([1.99, -0.35, 0.0], [2.31, 0.1, 0.6], SemanticClass::ArtificialObject, 0.0);
     // The synthetic leaves are a box: its face is flat.
     let mut c = config();
     c.refine.flat_surfaces.enabled = false;
@@ -499,33 +499,46 @@ fn the_fringe_beside_a_person_is_never_named_and_is_named_once_they_left() {
     for i in 0..8 {
         frame(&mut nav, i, true);
     }
-    // On the leaves' front face: in the person, their fringe, beyond it.
-    let (x, inside, fringe, beyond) = (2.02, 0.275, 0.325, 0.475);
+    // On the leaves' front face: in the person (their mask's edge cell
+    // included), their fringe two cells on, beyond it.
+    let (x, inside, fringe, beyond) = (2.025, 0.125, 0.225, 0.275);
     assert!(matches!(nav.cause_at(x, inside), Some(BlockingCause::Person { .. })), "{:?}", nav.cause_at(x, inside));
-    assert!(PERSON_FRINGE_M >= fringe - inside);
     let beside = nav.cause_at(x, fringe).unwrap();
     assert!(matches!(beside, BlockingCause::BesidePerson { .. }) && !beside.touchable(), "{beside:?}");
     assert!(beside.to_string().contains("beside a person"), "{beside}");
     let leaf = nav.cause_at(x, beyond).unwrap();
     assert!(matches!(leaf, BlockingCause::Artificial { .. }) && leaf.touchable(), "{leaf:?}");
     assert_eq!(nav.cause_at(99.0, 0.0), None, "outside the costmap");
-    // A stuck report looks at the fringe and never names it.
-    let stuck = StuckReport {
-        time: 1.0,
-        reason: StuckReason::NoPath,
-        blocking_cells: vec![(0, 0), (1, 0)],
-        blocking_points: vec![[x, fringe], [x, beyond]],
-        blocking_voxels: 2,
-        causes: vec![beside, leaf],
-    };
-    assert_eq!(stuck.touch_points().collect::<Vec<_>>(), vec![[x, beyond]]);
-    assert_eq!(stuck.look_points().count(), 2);
+    // The stuck report names the leaves beyond the fringe and looks at it.
+    let planned = nav.plan().unwrap();
+    let [NavEvent::Stuck(stuck)] = planned.events.as_slice() else { panic!("{:?}", planned.events) };
+    let touch: Vec<[f64; 2]> = stuck.touch_points().collect();
+    assert!(touch.iter().any(|p| (p[1] - beyond).abs() < 1e-6), "{touch:?} {:?}", stuck.causes);
+    assert!(touch.iter().all(|p| p[1] > fringe + 0.01), "named beside a person: {touch:?}");
+    assert!(fringe - inside <= PERSON_FRINGE_M + 1e-9);
+    let fringe_cells: Vec<[f64; 2]> = stuck
+        .blocking_points
+        .iter()
+        .zip(&stuck.causes)
+        .filter(|(_, c)| matches!(c, BlockingCause::BesidePerson { .. }))
+        .map(|(p, _)| *p)
+        .collect();
+    assert!(!fringe_cells.is_empty(), "{:?}", stuck.causes);
+    let looks: Vec<[f64; 2]> = stuck.look_points().collect();
+    assert!(fringe_cells.iter().all(|p| looks.contains(p)), "a blocked robot looks at a person's fringe");
     // They leave: once the map has seen their place without them, the
-    // fringe is leaves a touch can free.
-    for i in 8..20 {
+    // robot says again what blocks it (it had named cells a touch can
+    // free, so only their leaving says it), naming where they stood.
+    let mut again = None;
+    for i in 8..24 {
         frame(&mut nav, i, false);
+        if let [NavEvent::Stuck(r)] = nav.plan().unwrap().events.as_slice() {
+            again = Some(r.clone());
+            break;
+        }
     }
-    assert!(nav.cause_at(x, fringe).unwrap().touchable(), "{:?}", nav.cause_at(x, fringe));
+    let again = again.expect("no new stuck report once the person left");
+    assert!(again.touch_points().any(|p| p[1] <= fringe + 1e-6), "{:?}", again.causes);
 }
 
 #[test]

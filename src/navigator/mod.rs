@@ -80,8 +80,9 @@ const CONTACT_STAMP_WINDOW_S: f64 = 5.0;
 /// A robot this far from where it got stuck faces a new blockage, metres.
 const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
 
-/// Artificial voxels this close to a cell where a person is are their
-/// fringe, metres: a detector's mask misses a few pixels of a body's
+/// Artificial voxels in a cell this close to a cell where a person is
+/// (in x and in y, cell centre to cell centre: a square of cells) are
+/// their fringe, metres: a detector's mask misses a few pixels of a body's
 /// outline (and the depth camera's registration shifts them), and the head
 /// calls what it misses artificial.
 pub const PERSON_FRINGE_M: f64 = 0.1;
@@ -227,8 +228,8 @@ pub enum BlockingCause {
         /// Voxels on the face.
         voxels: usize,
     },
-    /// Voxels the head calls artificial within [`PERSON_FRINGE_M`] of a
-    /// cell where a person is: the fringe of their body, where the
+    /// Voxels the head calls artificial in a cell within [`PERSON_FRINGE_M`]
+    /// (in x and y) of a cell where a person is: the fringe of their body, where the
     /// detector's mask falls short of it. Never named for touching.
     BesidePerson {
         /// Voxels called artificial.
@@ -960,8 +961,8 @@ impl<'s> Navigator<'s> {
         }
     }
 
-    /// Whether a cell within [`PERSON_FRINGE_M`] of cell `(i, j)` holds
-    /// voxels where a person is.
+    /// Whether a cell within [`PERSON_FRINGE_M`] of cell `(i, j)` in x and
+    /// in y holds voxels where a person is.
     fn person_near(&self, layer: &PlantLayer, i: u32, j: u32) -> bool {
         let g = *self.costmap().geometry();
         let k = (PERSON_FRINGE_M / g.resolution).round() as i64;

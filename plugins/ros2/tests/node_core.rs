@@ -91,10 +91,11 @@ fn the_crate_is_lethal_the_floor_free_and_a_goal_inside_it_is_stuck() {
     let points = stuck["blocking_points"].as_array().unwrap();
     assert!(!points.is_empty());
     assert!(points.iter().all(|p| (p[0].as_f64().unwrap() - 2.0).abs() < 0.6), "{points:?}");
-    // Each cell says why it is lethal; the crate's face is no cell to touch.
+    // Each cell says why it is lethal; what a touch can free is among them.
     assert_eq!(stuck["causes"].as_array().unwrap().len(), points.len(), "{stuck}");
     assert!(stuck["causes"].as_array().unwrap().iter().all(|c| !c.as_str().unwrap().is_empty()));
-    assert!(stuck["touch_points"].is_array(), "{stuck}");
+    let touch = stuck["touch_points"].as_array().unwrap();
+    assert!(touch.iter().all(|p| points.contains(p)), "{stuck}");
 }
 
 /// Malformed copies of a good frame's messages, each dropped exactly once.

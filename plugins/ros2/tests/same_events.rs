@@ -161,7 +161,11 @@ fn the_node_raises_the_events_the_runner_raised() {
         let causes: Vec<String> = serde_json::from_value(node["causes"].clone()).unwrap();
         assert_eq!(causes, runner.causes.iter().map(ToString::to_string).collect::<Vec<_>>());
         let touch: Vec<[f64; 2]> = serde_json::from_value(node["touch_points"].clone()).unwrap();
-        assert_eq!(touch.len(), runner.touch_points().count());
+        let expected: Vec<[f64; 2]> = runner.touch_points().collect();
+        assert_eq!(touch.len(), expected.len());
+        for (a, b) in touch.iter().zip(&expected) {
+            assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9, "{a:?} vs {b:?}");
+        }
     }
     let refined = of("refined");
     assert_eq!(refined.len(), report.refine_reports.len(), "node {refined:?}\nrunner {report}");
