@@ -267,17 +267,24 @@ impl Person {
         true
     }
 
-    /// Whether what hides the hand from `cam` is the person's own forearm
-    /// (the last [`FOREARM_M`] of the arm that reaches to it).
-    fn forearm_in_front(&self, world: &World, cam: &Point3<f64>, hand: &Point3<f64>) -> bool {
+    /// Whether something hides the hand from `cam`: the first thing the
+    /// ray meets lies more than `tolerance` before the hand (the hand ball
+    /// itself is within it) and is not the person's own forearm (the last
+    /// [`FOREARM_M`] of the arm that reaches to it).
+    fn hand_hidden(&self, world: &World, cam: &Point3<f64>, hand: &Point3<f64>, tolerance: f64) -> bool {
         let d = hand - cam;
-        let Some(hit) = world.cast_ray(cam, &(d / d.norm()), d.norm()) else { return false };
-        let at = cam + d / d.norm() * hit.toi;
+        let dist = d.norm();
+        if dist <= tolerance {
+            return false;
+        }
+        let dir = d / dist;
+        let Some(hit) = world.cast_ray(cam, &dir, dist).filter(|h| h.toi < dist - tolerance) else { return false };
+        let at = cam + dir * hit.toi;
         let shoulder = right_shoulder(self.position);
         let arm = hand - shoulder;
         let t = ((at - shoulder).dot(&arm) / arm.norm_squared()).clamp(0.0, 1.0);
         let on_arm = (at - (shoulder + arm * t)).norm() <= ARM_RADIUS_M + 1e-3;
-        on_arm && (1.0 - t) * arm.norm() <= FOREARM_M
+        !(on_arm && (1.0 - t) * arm.norm() <= FOREARM_M)
     }
 
     /// One step towards `to`; `true` once there.
@@ -313,7 +320,7 @@ impl Person {
         let (u, v) = rig.intrinsics.project(&p_c)?;
         let cam = Point3::from(rig.t_map_camera.translation.vector);
         // The hand ball has radius 0.045: a hit within that of its centre is the hand.
-        if !world.visible(&cam, &hand, 0.06) && !self.forearm_in_front(world, &cam, &hand) {
+        if self.hand_hidden(world, &cam, &hand, 0.06) {
             return None;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(0x4a4d ^ index);

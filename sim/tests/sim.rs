@@ -238,6 +238,17 @@ fn every_part_label_agrees_with_its_class() {
     }
 }
 
+/// The [`one_touch`] person 2 s on: walked up, the hand on the part
+/// (dwell 5 s: still touching).
+fn touching(start: [f64; 2], touch: [f64; 3]) -> Person {
+    let mut p = Person::new(one_touch(start, touch)).unwrap();
+    for _ in 0..20 {
+        p.step(0.1);
+    }
+    assert!(p.touching().is_some());
+    p
+}
+
 /// A person at `start` who walks up to `touch` and rests a hand there for 5 s.
 fn one_touch(start: [f64; 2], touch: [f64; 3]) -> PersonSpec {
     PersonSpec {
@@ -260,28 +271,19 @@ fn the_hand_is_seen_only_when_visible() {
     let world = world.build().unwrap();
     let robot = Robot::new(RobotSpec::default(), [0.0, 0.0, 0.0]);
     let rig = rig(&robot);
-    let spec = one_touch;
-    // Walk up and put the hand on the part (dwell 5 s: still touching after 2 s).
-    let walk = |mut p: Person| {
-        for _ in 0..20 {
-            p.step(0.1);
-        }
-        assert!(p.touching().is_some());
-        p
-    };
     let seen = |p: &Person| p.detect_hand(&world.with_extra(&p.shapes()).unwrap(), &rig, 0);
     // Touching the crate's near face, standing beside it: seen, where the hand is.
-    let p = walk(Person::new(spec([2.6, 0.9], [3.0, 0.3, 0.8])).unwrap());
+    let p = touching([2.6, 0.9], [3.0, 0.3, 0.8]);
     let k = seen(&p).expect("hand in view");
     let (u, v) = rig.intrinsics.project(&(rig.t_map_camera.inverse() * p.hand())).unwrap();
     assert!((k.u - u).hypot(k.v - v) < 6.0 && k.confidence > 0.3, "{k:?} vs ({u}, {v})");
     // Touching the crate's far face: hidden behind it.
-    let p = walk(Person::new(spec([3.9, 0.2], [3.4, 0.1, 0.8])).unwrap());
+    let p = touching([3.9, 0.2], [3.4, 0.1, 0.8]);
     assert!(seen(&p).is_none());
     // Behind the robot: out of view.
-    let p = walk(Person::new(spec([-2.0, 0.5], [-2.0, 0.0, 0.7])).unwrap());
+    let p = touching([-2.0, 0.5], [-2.0, 0.0, 0.7]);
     assert!(seen(&p).is_none());
-    assert!(Person::new(PersonSpec { speed: -1.0, ..spec([0.0, 0.0], [0.0, 0.0, 0.0]) }).is_err());
+    assert!(Person::new(PersonSpec { speed: -1.0, ..one_touch([0.0, 0.0], [0.0, 0.0, 0.0]) }).is_err());
 }
 
 #[test]
@@ -293,20 +295,12 @@ fn the_own_forearm_does_not_hide_the_hand_and_the_legs_do() {
     let robot = Robot::new(RobotSpec::default(), [0.0, 0.0, 0.0]);
     let rig = rig(&robot);
     let cam = Point3::from(rig.t_map_camera.translation.vector);
-    let person = |start: [f64; 2], touch: [f64; 3]| {
-        let mut p = Person::new(one_touch(start, touch)).unwrap();
-        for _ in 0..20 {
-            p.step(0.1);
-        }
-        assert!(p.touching().is_some());
-        p
-    };
-    let p = person([-0.4, 0.0], [0.8, 0.0, 0.15]);
+    let p = touching([-0.4, 0.0], [0.8, 0.0, 0.15]);
     let world = empty.with_extra(&p.shapes()).unwrap();
     assert!(!world.visible(&cam, &p.hand(), 0.06), "the forearm must lie in front of the hand");
     assert!(p.detect_hand(&world, &rig, 0).is_some());
     // Standing between the camera and a hand at knee height: a leg hides it.
-    let p = person([0.5, 0.1], [1.45, 0.1, 0.5]);
+    let p = touching([0.5, 0.1], [1.45, 0.1, 0.5]);
     let world = empty.with_extra(&p.shapes()).unwrap();
     assert!(rig.intrinsics.project(&(rig.t_map_camera.inverse() * p.hand())).is_some(), "in view");
     assert!(p.detect_hand(&world, &rig, 0).is_none());

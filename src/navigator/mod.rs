@@ -243,6 +243,12 @@ impl BlockingCause {
     pub fn touchable(&self) -> bool {
         matches!(self, BlockingCause::Artificial { .. } | BlockingCause::UntraversablePlant { .. })
     }
+
+    /// Whether a person makes the cell lethal (in it, or their fringe
+    /// beside it): a fresh view changes it once they leave.
+    pub fn by_person(&self) -> bool {
+        matches!(self, BlockingCause::Person { .. } | BlockingCause::BesidePerson { .. })
+    }
 }
 
 impl std::fmt::Display for BlockingCause {
@@ -263,6 +269,20 @@ impl std::fmt::Display for BlockingCause {
             BlockingCause::BesidePerson { voxels } => write!(f, "{voxels} voxels called artificial beside a person"),
         }
     }
+}
+
+/// The cells of `g` within `k` cells of `(i, j)` in x and in y (a square,
+/// clipped to the grid), each with its offset from `(i, j)`.
+fn cells_around(
+    g: &CostmapGeometry,
+    (i, j): (u32, u32),
+    k: i64,
+) -> impl Iterator<Item = ((u32, u32), (i64, i64))> + '_ {
+    (-k..=k).flat_map(move |di| (-k..=k).map(move |dj| (di, dj))).filter_map(move |(di, dj)| {
+        let (ii, jj) = (i64::from(i) + di, i64::from(j) + dj);
+        let inside = ii >= 0 && jj >= 0 && ii < i64::from(g.width) && jj < i64::from(g.height);
+        inside.then_some(((ii as u32, jj as u32), (di, dj)))
+    })
 }
 
 /// What blocks the way.
@@ -295,9 +315,7 @@ impl StuckReport {
     /// [`crate::voxel_map::VoxelMap::integrate`]). What a blocked robot
     /// turns to face.
     pub fn look_points(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
-        let looks = |c: &BlockingCause| {
-            c.touchable() || matches!(c, BlockingCause::Person { .. } | BlockingCause::BesidePerson { .. })
-        };
+        let looks = |c: &BlockingCause| c.touchable() || c.by_person();
         self.blocking_points.iter().zip(&self.causes).filter(move |(_, c)| looks(c)).map(|(p, _)| *p)
     }
 }
@@ -829,11 +847,9 @@ impl<'s> Navigator<'s> {
         let ((base, _), goal) = (self.base()?, self.goal.ok_or(NavigatorError::NotReady("goal"))?);
         for _ in 0..BLOCKAGE_ROUNDS {
             for &(i, j) in &closing {
-                for (di, dj) in (-k..=k).flat_map(|di| (-k..=k).map(move |dj| (di, dj))) {
-                    let (ii, jj) = (i64::from(i) + di, i64::from(j) + dj);
-                    let inside = ii >= 0 && jj >= 0 && ii < i64::from(g.width) && jj < i64::from(g.height);
-                    if inside && di * di + dj * dj <= k * k {
-                        hard.set_cost(ii as u32, jj as u32, LETHAL_OBSTACLE);
+                for ((ii, jj), (di, dj)) in cells_around(&g, (i, j), k) {
+                    if di * di + dj * dj <= k * k {
+                        hard.set_cost(ii, jj, LETHAL_OBSTACLE);
                     }
                 }
             }
@@ -893,7 +909,7 @@ impl<'s> Navigator<'s> {
             report.blocking_cells.iter().zip(&report.causes).filter(|(_, c)| f(c)).map(|(c, _)| *c).collect()
         };
         self.named = with(BlockingCause::touchable);
-        self.by_people = with(|c| matches!(c, BlockingCause::Person { .. } | BlockingCause::BesidePerson { .. }));
+        self.by_people = with(BlockingCause::by_person);
         self.sink.event(EventLevel::Warning, &describe_stuck(&report));
         NavEvent::Stuck(report)
     }
@@ -966,11 +982,8 @@ impl<'s> Navigator<'s> {
     fn person_near(&self, layer: &PlantLayer, i: u32, j: u32) -> bool {
         let g = *self.costmap().geometry();
         let k = (PERSON_FRINGE_M / g.resolution).round() as i64;
-        (-k..=k).flat_map(|di| (-k..=k).map(move |dj| (di, dj))).any(|(di, dj)| {
-            let (ii, jj) = (i64::from(i) + di, i64::from(j) + dj);
-            let inside = ii >= 0 && jj >= 0 && ii < i64::from(g.width) && jj < i64::from(g.height);
-            inside && (di, dj) != (0, 0) && layer.explain_cell(&self.map, &g, ii as u32, jj as u32).person > 0
-        })
+        cells_around(&g, (i, j), k)
+            .any(|((ii, jj), offset)| offset != (0, 0) && layer.explain_cell(&self.map, &g, ii, jj).person > 0)
     }
 
     /// Costly cells under the robot's front half and [`LOOKAHEAD`] ahead of it.
