@@ -12,8 +12,8 @@ use plantnav::costmap::{LETHAL_OBSTACLE, PlantLayer};
 use plantnav::frame::SemanticClass;
 use plantnav::keyframes::Keyframe;
 use plantnav::navigator::{
-    BasePose, BlockingCause, NavEvent, Navigator, NavigatorConfig, NavigatorError, PERSON_FRINGE_M, StuckReason,
-    StuckReport, TouchIgnoredReason,
+    BasePose, BlockingCause, NavEvent, Navigator, NavigatorConfig, NavigatorError, OBJECT_FRINGE_M, PERSON_FRINGE_M,
+    StuckReason, StuckReport, TouchIgnoredReason,
 };
 use plantnav::synthetic::{LabelledBox, SyntheticScene, toy_features, toy_head};
 use plantnav::touch::HandKeypoint;
@@ -542,6 +542,40 @@ fn the_fringe_beside_a_person_is_never_named_and_is_named_once_they_left() {
 }
 
 #[test]
+fn what_is_called_artificial_beside_an_object_is_never_named() {
+    // The leaves of the fringe test, no one in them; the body met something
+    // rigid in their front face. The cells round that cell (OBJECT_FRINGE_M)
+    // are taken for the same object and never named; beyond, the leaves are.
+    let leaves = LabelledBox::new([2.0, -1.2, 0.15], [2.3, 1.2, 0.5], SemanticClass::Plant, 0.2);
+    let s = RowEnd { scene: SyntheticScene::ground_only().with_box(leaves), ..row_end() };
+    let mut c = config();
+    c.refine.flat_surfaces.enabled = false;
+    let mut nav = s.navigator_with(c, 0);
+    for i in 0..8 {
+        let stamp = f64::from(i) * DT;
+        nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, stamp).unwrap();
+        nav.observe_output(s.keyframe(stamp)).unwrap();
+    }
+    let (x, at, fringe, beyond) = (2.025, 0.025, 0.125, 0.175);
+    let leaf = nav.cause_at(x, fringe).unwrap();
+    assert!(matches!(leaf, BlockingCause::Artificial { .. }), "before the contact: {leaf:?}");
+    nav.contact(Point3::new(x, at, 0.3), 7.0 * DT).unwrap();
+    assert!(matches!(nav.cause_at(x, at), Some(BlockingCause::Contact { .. })), "{:?}", nav.cause_at(x, at));
+    let beside = nav.cause_at(x, fringe).unwrap();
+    assert!(matches!(beside, BlockingCause::BesideObject { .. }) && !beside.touchable(), "{beside:?}");
+    assert!(beside.to_string().contains("beside an object"), "{beside}");
+    assert!(fringe - at <= OBJECT_FRINGE_M + 1e-9);
+    let leaf = nav.cause_at(x, beyond).unwrap();
+    assert!(matches!(leaf, BlockingCause::Artificial { .. }) && leaf.touchable(), "{leaf:?}");
+    // The stuck report names leaves, never what lies beside the contact.
+    let planned = nav.plan().unwrap();
+    let [NavEvent::Stuck(stuck)] = planned.events.as_slice() else { panic!("{:?}", planned.events) };
+    assert!(stuck.touch_points().next().is_some(), "{:?}", stuck.causes);
+    let close = |p: [f64; 2]| (p[0] - x).abs() <= OBJECT_FRINGE_M + 1e-6 && (p[1] - at).abs() <= OBJECT_FRINGE_M + 1e-6;
+    assert!(stuck.touch_points().all(|p| !close(p)), "named beside an object: {:?}", stuck.causes);
+}
+
+#[test]
 fn a_saved_map_loads_into_a_new_navigator_with_the_same_costmap() {
     // A robot that comes back: the map of the last run, its costmap rebuilt
     // from it before any frame; a map made with other settings is refused.
@@ -706,4 +740,18 @@ fn what_the_body_meets_among_passable_leaves_is_lethal_for_good_and_never_named(
     // while ROS frames say 1.7e9 s) is refused.
     let e = nav.contact(Point3::new(2.0, 0.3, 0.2), 60.0).unwrap_err();
     assert!(e.to_string().contains("from the last frame"), "{e}");
+}
+
+#[test]
+fn a_blocking_cause_serialises_as_its_kind_and_counts() {
+    let json = |c: BlockingCause| serde_json::to_value(c).unwrap();
+    assert_eq!(json(BlockingCause::KnownStructure), serde_json::json!({"kind": "known_structure"}));
+    assert_eq!(
+        json(BlockingCause::UntraversablePlant { voxels: 3, traversability: 0.25 }),
+        serde_json::json!({"kind": "untraversable_plant", "voxels": 3, "traversability": 0.25})
+    );
+    assert_eq!(
+        json(BlockingCause::BesidePerson { voxels: 2 }),
+        serde_json::json!({"kind": "beside_person", "voxels": 2})
+    );
 }

@@ -27,6 +27,7 @@
 
 mod config;
 
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -37,7 +38,7 @@ pub use config::{CostmapConfig, NavigatorConfig, PlanningConfig, RobotShape};
 
 use crate::camera::{DepthImage, PinholeIntrinsics};
 use crate::costmap::{
-    CellBounds, Costmap2D, CostmapGeometry, FREE_SPACE, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap,
+    CellBounds, CellEvidence, Costmap2D, CostmapGeometry, FREE_SPACE, InflationLayer, LETHAL_OBSTACLE, LayeredCostmap,
     NO_INFORMATION, OccupancyGridData, PlantLayer, StaticLayer,
 };
 use crate::frame::Frame;
@@ -51,6 +52,7 @@ use crate::refine::{RefineError, RefineReport, Refiner};
 use crate::scene_model::{RgbImage, SceneModel, SceneModelError};
 use crate::touch::{HandKeypoint, HandReach};
 use crate::voxel_map::{VoxelMap, VoxelMapError};
+use rustc_hash::FxHashMap;
 
 /// Commanded speeds at or below this, m/s, are "not driving": the progress
 /// checker waits instead of counting (waiting at a blockage is not stuck).
@@ -86,6 +88,15 @@ const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
 /// outline (and the depth camera's registration shifts them), and the head
 /// calls what it misses artificial.
 pub const PERSON_FRINGE_M: f64 = 0.1;
+
+/// Artificial voxels in a cell this close (as [`PERSON_FRINGE_M`]) to a
+/// cell holding an object's foot, a flat face or a contact (not the
+/// surveyed structure: plants grow from its pots) are taken for the same
+/// object, metres: a pot's or a box's side above its foot, a
+/// face's rim the flat test cannot reach. A touch there would be on the
+/// object, so they are never named (leaves draped over the object stay
+/// lethal too: the evidence is unclear).
+pub const OBJECT_FRINGE_M: f64 = 0.1;
 
 /// How far ahead of the robot's front a no-progress report looks, metres.
 const LOOKAHEAD: f64 = 0.2;
@@ -176,7 +187,10 @@ pub enum StuckReason {
 }
 
 /// Why one blocking cell is lethal, from the voxels in its column.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Serialised with its variant as `kind` in snake case, e.g.
+/// `{"kind": "artificial", "voxels": 12}`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum BlockingCause {
     /// The surveyed structure (row pots, stems, pipes): no touch changes it.
     KnownStructure,
@@ -235,6 +249,13 @@ pub enum BlockingCause {
         /// Voxels called artificial.
         voxels: usize,
     },
+    /// Voxels the head calls artificial in a cell within [`OBJECT_FRINGE_M`]
+    /// of a cell holding an object's foot, a flat face or a contact: most
+    /// likely the same object. Never named for touching.
+    BesideObject {
+        /// Voxels called artificial.
+        voxels: usize,
+    },
 }
 
 impl BlockingCause {
@@ -267,6 +288,7 @@ impl std::fmt::Display for BlockingCause {
             BlockingCause::Person { voxels } => write!(f, "{voxels} voxels where a person is"),
             BlockingCause::FlatFace { voxels } => write!(f, "{voxels} voxels on a flat face"),
             BlockingCause::BesidePerson { voxels } => write!(f, "{voxels} voxels called artificial beside a person"),
+            BlockingCause::BesideObject { voxels } => write!(f, "{voxels} voxels called artificial beside an object"),
         }
     }
 }
@@ -464,6 +486,12 @@ pub struct Navigator<'s> {
     /// The last stuck report's cells lethal by a person or beside one: once
     /// one is a cell a touch can free (they left), the robot says so.
     by_people: Vec<(u32, u32)>,
+    /// When the last stuck report was raised.
+    reported_at: Option<f64>,
+    /// What the plant layer finds in each cell asked since the last
+    /// costmap update: a cause looks at the cells around it, and a plan
+    /// asks for many causes.
+    evidence: RefCell<FxHashMap<(u32, u32), CellEvidence>>,
     path: Option<crate::planner::Path>,
     last_stamp: Option<f64>,
 }
@@ -539,6 +567,8 @@ impl<'s> Navigator<'s> {
             hand_seen: None,
             named: Vec::new(),
             by_people: Vec::new(),
+            reported_at: None,
+            evidence: RefCell::default(),
             path: None,
             last_stamp: None,
             config,
@@ -735,7 +765,19 @@ impl<'s> Navigator<'s> {
         let changed = self.costmap.update_columns(&self.map, &columns);
         self.sink.voxels(&self.map, &columns);
         self.sink.costmap(self.costmap.master());
+        self.evidence.borrow_mut().clear();
         changed
+    }
+
+    /// What the plant layer finds in cell `(i, j)` (see `evidence`).
+    fn evidence(&self, i: u32, j: u32) -> CellEvidence {
+        if let Some(e) = self.evidence.borrow().get(&(i, j)) {
+            return e.clone();
+        }
+        let layer = PlantLayer::new(self.config.costmap.plant_layer);
+        let e = layer.explain_cell(&self.map, self.costmap().geometry(), i, j);
+        self.evidence.borrow_mut().insert((i, j), e.clone());
+        e
     }
 
     fn base(&self) -> Result<(BasePose, f64), NavigatorError> {
@@ -791,8 +833,12 @@ impl<'s> Navigator<'s> {
                     && self.named.iter().all(|&(i, j)| master.cost(i, j) != LETHAL_OBSTACLE);
                 let helpless = self.named.is_empty();
                 // A person who stood in the way left: what they hid or
-                // stood beside may be for a touch now.
+                // stood beside may be for a touch now. Someone walking off
+                // uncovers cells frame by frame; one report per
+                // `person_memory_s` gathers them.
+                let memory = self.config.costmap.plant_layer.person_memory_s;
                 let left = self.stuck.is_some()
+                    && self.reported_at.is_none_or(|at| time - at >= memory)
                     && self
                         .by_people
                         .iter()
@@ -830,6 +876,7 @@ impl<'s> Navigator<'s> {
                     matches!(
                         self.blocking_cause(i, j),
                         BlockingCause::ObjectAtFloor { .. }
+                            | BlockingCause::BesideObject { .. }
                             | BlockingCause::TouchRefused { .. }
                             | BlockingCause::FlatFace { .. }
                             | BlockingCause::Contact { .. }
@@ -897,6 +944,7 @@ impl<'s> Navigator<'s> {
 
     fn raise_stuck(&mut self, reason: StuckReason, cells: &[(u32, u32)], time: f64) -> NavEvent {
         self.stuck = Some(reason);
+        self.reported_at = Some(time);
         let at = self.base.map_or(Point2::origin(), |(b, _)| b.position);
         if self.blocked_since.is_none() {
             self.blocked_since = Some((time, at));
@@ -952,8 +1000,7 @@ impl<'s> Navigator<'s> {
         if costmap.cost(i, j) == NO_INFORMATION {
             return BlockingCause::Unobserved;
         }
-        let layer = PlantLayer::new(self.config.costmap.plant_layer);
-        let e = layer.explain_cell(&self.map, costmap.geometry(), i, j);
+        let e = self.evidence(i, j);
         if e.contact > 0 {
             return BlockingCause::Contact { voxels: e.contact };
         }
@@ -972,18 +1019,29 @@ impl<'s> Navigator<'s> {
         match (e.artificial, e.untraversable_plant) {
             (0, 0) => BlockingCause::Inflation,
             (0, n) => BlockingCause::UntraversablePlant { voxels: n, traversability: e.min_traversability },
-            (n, _) if self.person_near(&layer, i, j) => BlockingCause::BesidePerson { voxels: n },
+            (n, _) if self.near(i, j, PERSON_FRINGE_M, |_, e| e.person > 0) => {
+                BlockingCause::BesidePerson { voxels: n }
+            }
+            // Not beside the surveyed structure: the plants grow from its pots.
+            (n, _)
+                if self.near(i, j, OBJECT_FRINGE_M, |(ii, jj), e| {
+                    e.contact > 0
+                        || e.floor_object + e.flat_face > 0 && !known_structure_at(self.fixed.as_ref(), ii, jj)
+                }) =>
+            {
+                BlockingCause::BesideObject { voxels: n }
+            }
             (n, _) => BlockingCause::Artificial { voxels: n },
         }
     }
 
-    /// Whether a cell within [`PERSON_FRINGE_M`] of cell `(i, j)` in x and
-    /// in y holds voxels where a person is.
-    fn person_near(&self, layer: &PlantLayer, i: u32, j: u32) -> bool {
+    /// Whether another cell within `fringe` metres of cell `(i, j)` in x
+    /// and in y holds what `holds` looks for.
+    fn near(&self, i: u32, j: u32, fringe: f64, holds: impl Fn((u32, u32), &CellEvidence) -> bool) -> bool {
         let g = *self.costmap().geometry();
-        let k = (PERSON_FRINGE_M / g.resolution).round() as i64;
+        let k = (fringe / g.resolution).round() as i64;
         cells_around(&g, (i, j), k)
-            .any(|((ii, jj), offset)| offset != (0, 0) && layer.explain_cell(&self.map, &g, ii, jj).person > 0)
+            .any(|((ii, jj), offset)| offset != (0, 0) && holds((ii, jj), &self.evidence(ii, jj)))
     }
 
     /// Costly cells under the robot's front half and [`LOOKAHEAD`] ahead of it.
@@ -1082,6 +1140,7 @@ impl<'s> Navigator<'s> {
         }
         refiner.hand_arrived(since);
         refiner.touch(&mut self.map, &keys, &k);
+        self.evidence.borrow_mut().clear();
         if !refiner.ready() {
             return Ok(None);
         }
@@ -1340,6 +1399,7 @@ pub fn describe_stuck(e: &StuckReport) -> String {
             BlockingCause::FlatFace { .. } => "a flat face",
             BlockingCause::Contact { .. } => "met by the robot",
             BlockingCause::BesidePerson { .. } => "beside a person",
+            BlockingCause::BesideObject { .. } => "beside an object",
         };
         match counts.iter_mut().find(|(n, _)| n == name) {
             Some((_, k)) => *k += 1,

@@ -8,7 +8,8 @@
 //! `"event"` field:
 //! - `{"event": "goal", "x", "y"}` — a goal was accepted;
 //! - `{"event": "stuck", "stamp", "reason": "no_path" | "no_progress", "blocking_points": [[x, y], …],
-//!   "causes": ["12 voxels called artificial", …] (why each is lethal), "touch_points": [[x, y], …]
+//!   "causes": [{"kind": "artificial", "voxels": 12, "text": "12 voxels called artificial"}, …] (why each
+//!   is lethal: `BlockingCause` with its variant as `kind`, and the sentence), "touch_points": [[x, y], …]
 //!   (those a touch can free: what to ask a person to touch)}`
 //!   — no path to the goal; the cells (map frame, metres) that block it;
 //! - `{"event": "unstuck", "stamp", "path_length"}` — a path exists again;
@@ -30,7 +31,7 @@ use nalgebra::{Isometry3, Point2, Vector3};
 use plantnav::camera::PinholeIntrinsics;
 use plantnav::head::CosineHead;
 use plantnav::navigator::{
-    BasePose, NavEvent, Navigator, NavigatorError, SensorFrame, StuckReason, TouchIgnoredReason,
+    BasePose, BlockingCause, NavEvent, Navigator, NavigatorError, SensorFrame, StuckReason, TouchIgnoredReason,
 };
 use plantnav::scene_model::SceneModel;
 use plantnav_ort::OrtSceneModel;
@@ -479,6 +480,14 @@ fn base_pose(t_map_camera: &Isometry3<f64>, mount: Option<&Isometry3<f64>>) -> B
     BasePose { position: Point2::new(position.x, position.y), yaw: forward.y.atan2(forward.x) }
 }
 
+/// One blocking cell's cause: its kind and counts for tools, and the
+/// sentence the navigator logs for people (`text`).
+fn cause_json(c: &BlockingCause) -> serde_json::Value {
+    let mut v = serde_json::to_value(c).unwrap_or_else(|_| json!({}));
+    v["text"] = json!(c.to_string());
+    v
+}
+
 /// The JSON event for a navigator event; frame drops are counted elsewhere.
 fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
     let value = match e {
@@ -486,7 +495,7 @@ fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
             "event": "stuck", "stamp": r.time,
             "reason": match r.reason { StuckReason::NoPath => "no_path", StuckReason::NoProgress => "no_progress" },
             "blocking_points": r.blocking_points,
-            "causes": r.causes.iter().map(ToString::to_string).collect::<Vec<_>>(),
+            "causes": r.causes.iter().map(cause_json).collect::<Vec<_>>(),
             "touch_points": r.touch_points().collect::<Vec<_>>(),
         }),
         NavEvent::Unstuck { time, path_length } => {

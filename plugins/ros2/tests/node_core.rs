@@ -93,7 +93,10 @@ fn the_crate_is_lethal_the_floor_free_and_a_goal_inside_it_is_stuck() {
     assert!(points.iter().all(|p| (p[0].as_f64().unwrap() - 2.0).abs() < 0.6), "{points:?}");
     // Each cell says why it is lethal; what a touch can free is among them.
     assert_eq!(stuck["causes"].as_array().unwrap().len(), points.len(), "{stuck}");
-    assert!(stuck["causes"].as_array().unwrap().iter().all(|c| !c.as_str().unwrap().is_empty()));
+    for c in stuck["causes"].as_array().unwrap() {
+        assert!(c["kind"].as_str().is_some_and(|k| !k.is_empty()), "{c}");
+        assert!(c["text"].as_str().is_some_and(|t| !t.is_empty()), "{c}");
+    }
     let touch = stuck["touch_points"].as_array().unwrap();
     assert!(touch.iter().all(|p| points.contains(p)), "{stuck}");
 }

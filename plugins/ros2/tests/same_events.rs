@@ -158,8 +158,15 @@ fn the_node_raises_the_events_the_runner_raised() {
             assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9, "{a:?} vs {b:?}");
         }
         // The same reason for each, and the same cells to touch.
-        let causes: Vec<String> = serde_json::from_value(node["causes"].clone()).unwrap();
-        assert_eq!(causes, runner.causes.iter().map(ToString::to_string).collect::<Vec<_>>());
+        let causes = node["causes"].as_array().unwrap();
+        assert_eq!(causes.len(), runner.causes.len());
+        for (n, r) in causes.iter().zip(&runner.causes) {
+            // Kind and counts as the library serialises them, and its sentence
+            // (floats are not compared through a JSON round trip).
+            let expected = serde_json::to_value(r).unwrap();
+            assert_eq!((&n["kind"], &n["voxels"]), (&expected["kind"], &expected["voxels"]));
+            assert_eq!(n["text"], r.to_string());
+        }
         let touch: Vec<[f64; 2]> = serde_json::from_value(node["touch_points"].clone()).unwrap();
         let expected: Vec<[f64; 2]> = runner.touch_points().collect();
         assert_eq!(touch.len(), expected.len());
