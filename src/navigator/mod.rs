@@ -867,7 +867,10 @@ impl<'s> Navigator<'s> {
     /// free. Those cells (with the robot's radius around them) are closed
     /// to the blocker search, which runs again, up to [`BLOCKAGE_ROUNDS`]
     /// times; the first blockage a touch can help with is reported, else
-    /// the planner's own.
+    /// the planner's own. Cells beside an object or a person stay open to
+    /// the search: they are what the head says of a fringe, which a fresh
+    /// view may read otherwise (closing them cost the suite's
+    /// `deep_overgrowth` its goal, its floor-level leaves being "objects").
     fn touchable_blockage(&self, cells: &[(u32, u32)]) -> Result<Vec<(u32, u32)>, NavigatorError> {
         let untouchable = |c: &[(u32, u32)]| -> Vec<(u32, u32)> {
             c.iter()
@@ -876,7 +879,6 @@ impl<'s> Navigator<'s> {
                     matches!(
                         self.blocking_cause(i, j),
                         BlockingCause::ObjectAtFloor { .. }
-                            | BlockingCause::BesideObject { .. }
                             | BlockingCause::TouchRefused { .. }
                             | BlockingCause::FlatFace { .. }
                             | BlockingCause::Contact { .. }
