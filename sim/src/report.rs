@@ -26,6 +26,23 @@ pub struct StageTimings {
     pub plan_ms: f64,
 }
 
+/// The lethal voxels of the cells that block the way at the end, by what
+/// the world holds within 5 cm of each (ground truth): what keeps the way
+/// closed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EndVoxels {
+    /// Only leaves, and a frame hit or cleared the voxel in the last 3 s:
+    /// what the head reads the leaves as now.
+    pub leaves_seen: usize,
+    /// Only leaves, and no frame updated the voxel for 3 s (above the view
+    /// close up, or hidden): evidence from before.
+    pub leaves_unseen: usize,
+    /// Nothing: flying pixels, or what someone left who stood there.
+    pub nothing_there: usize,
+    /// A pot, box, pipe, shelf, stem or person.
+    pub objects: usize,
+}
+
 /// What happened in a run.
 #[derive(Debug, Clone)]
 pub struct Report {
@@ -102,6 +119,8 @@ pub struct Report {
     /// what a person who left leaves behind where the robot cannot see
     /// the space again (reported, not failed).
     pub person_phantoms: Vec<[f64; 2]>,
+    /// What the world holds at the voxels that make those cells lethal.
+    pub end_voxels: EndVoxels,
     /// Where the robot's body met something it could not push through
     /// (the first contact per costmap cell), map frame: each told to the
     /// navigator ([`plantnav::navigator::Navigator::contact`]).
@@ -175,6 +194,7 @@ impl Report {
             phantoms_at_end: Vec::new(),
             blocked_at_end: 0,
             person_phantoms: Vec::new(),
+            end_voxels: EndVoxels::default(),
             contacts: Vec::new(),
             people_met: Vec::new(),
             stay_lethal: Vec::new(),
@@ -321,11 +341,17 @@ impl std::fmt::Display for Report {
             self.helper_named.len()
         )?;
         if self.blocked_at_end > 0 {
+            let e = &self.end_voxels;
             writeln!(
                 f,
-                "  at the end: blocked by {} cells, {} of them lethal by a person's voxels where no one stands",
+                "  at the end: blocked by {} cells, {} of them lethal by a person's voxels where no one stands; \
+                 their lethal voxels: {} leaves seen in the last 3 s, {} leaves not, {} with nothing within 5 cm, {} objects",
                 self.blocked_at_end,
-                self.person_phantoms.len()
+                self.person_phantoms.len(),
+                e.leaves_seen,
+                e.leaves_unseen,
+                e.nothing_there,
+                e.objects
             )?;
         }
         for (p, state) in &self.stay_lethal {

@@ -158,6 +158,14 @@ enum Labeller<'a> {
     Network(&'a mut dyn SceneModel),
 }
 
+/// A lethal voxel at the end is put down to what lies this close to its
+/// centre, metres (a voxel's half diagonal is 4.3 cm at 5 cm).
+const END_VOXEL_REACH_M: f64 = 0.05;
+
+/// A voxel at the end no frame hit or cleared for this long is out of
+/// view, seconds.
+const END_VOXEL_STALE_S: f64 = 3.0;
+
 /// One run's state: the simulated world around the navigator.
 struct Run<'a> {
     scenario: &'a Scenario,
@@ -417,7 +425,7 @@ impl<'a> Run<'a> {
                 break;
             }
         }
-        self.finish()
+        self.finish(world)
     }
 
     fn base_pose(&self) -> BasePose {
@@ -912,11 +920,11 @@ impl<'a> Run<'a> {
         )
     }
 
-    fn finish(mut self) -> Result<Report, SimError> {
+    fn finish(mut self, world: &World) -> Result<Report, SimError> {
         let end = self.nav.plan_from(self.base_pose().position).ok();
         self.report.path_at_end = end.as_ref().is_some_and(PlanOutcome::is_path);
         if let Some(PlanOutcome::Blocked(b)) = &end {
-            self.judge_blockage_at_end(b);
+            self.judge_blockage_at_end(b, world);
         }
         let costmap = self.nav.costmap();
         let lethal = |p: &[f64; 2]| costmap.cost_at(p[0], p[1]) == Some(LETHAL_OBSTACLE);
@@ -972,19 +980,43 @@ impl<'a> Run<'a> {
         Ok(self.report)
     }
 
-    /// What blocks the way at the end, and which of it is a person's
-    /// voxels where nobody stands any more.
-    fn judge_blockage_at_end(&mut self, b: &Blockage) {
+    /// What blocks the way at the end: which of it is a person's voxels
+    /// where nobody stands any more, and what the world holds at each
+    /// voxel that makes a blocking cell lethal.
+    fn judge_blockage_at_end(&mut self, b: &Blockage, world: &World) {
         let layer = PlantLayer::new(self.scenario.spec.costmap.plant_layer);
         let g = self.nav.costmap().geometry();
+        let map = self.nav.voxel_map();
         let mut people = self.judge.people.clone();
         people.extend(self.person.as_ref().map(|p| [p.position().x, p.position().y]));
         self.report.blocked_at_end = b.blocking_cells.len();
+        let mut lethal = std::collections::BTreeSet::new();
         for &(i, j) in &b.blocking_cells {
             let at: [f64; 2] = g.cell_centre(i, j).into();
             let stands = people.iter().any(|q| (at[0] - q[0]).hypot(at[1] - q[1]) < PERSON_RADIUS);
-            if !stands && layer.explain_cell(self.nav.voxel_map(), g, i, j).person > 0 {
+            let e = layer.explain_cell(map, g, i, j);
+            if !stands && e.person > 0 {
                 self.report.person_phantoms.push(at);
+            }
+            lethal.extend(e.lethal_keys);
+        }
+        let now = self.report.sim_time;
+        for key in lethal {
+            let Some(v) = map.get(key) else { continue };
+            let c = map.centre_of(key);
+            let near: Vec<Part> = world
+                .primitives()
+                .iter()
+                .filter(|q| q.shape.distance_to_point(&q.pose, &c, true) < END_VOXEL_REACH_M)
+                .map(|q| q.part)
+                .collect();
+            let seen_lately = now - map.seconds(v.last_update()) <= END_VOXEL_STALE_S;
+            let e = &mut self.report.end_voxels;
+            match near.as_slice() {
+                [] => e.nothing_there += 1,
+                parts if parts.iter().any(|p| *p != Part::Leaf) => e.objects += 1,
+                _ if seen_lately => e.leaves_seen += 1,
+                _ => e.leaves_unseen += 1,
             }
         }
     }

@@ -79,6 +79,17 @@ fn a_real_obstacle_is_never_planned_through() {
 }
 
 #[test]
+fn the_leaves_the_oracle_misreads_are_what_closes_the_way_at_the_end() {
+    // The oracle calls the flowering overgrowth an artificial object and
+    // has no head to refine: by the world's geometry, leaves keep the way
+    // closed at the end.
+    let (_, report) = run_file(&repo("sim_scenarios/overgrown_row_end.toml"), &RunOptions::default()).unwrap();
+    assert!(!report.goal_reached && report.blocked_at_end > 0, "{report}");
+    let e = report.end_voxels;
+    assert!(e.leaves_seen + e.leaves_unseen > 2 * (e.objects + e.nothing_there), "{e:?}");
+}
+
+#[test]
 fn rendering_is_deterministic_by_seed() {
     let world = rows_world();
     let robot = Robot::new(RobotSpec::default(), [0.2, 0.8, 0.0]);
@@ -668,4 +679,9 @@ fn a_person_who_stands_in_the_way_at_the_end_is_no_phantom() {
     let (_, report) = run_file(&path, &RunOptions { person_detector: true, ..Default::default() }).unwrap();
     assert!(!report.goal_reached && report.blocked_at_end > 0, "{report}");
     assert!(report.person_phantoms.is_empty(), "{:?}", report.person_phantoms);
+    // What closes the way is the person's body (an object to the judge),
+    // never leaves: the aisle has none.
+    let e = report.end_voxels;
+    assert!(e.objects > 0 && e.leaves_seen + e.leaves_unseen == 0, "{e:?}");
+    assert!(report.to_string().contains(&format!("{} objects", e.objects)), "{report}");
 }

@@ -115,6 +115,10 @@ struct Outcome {
     /// Of those, cells lethal by a person's voxels where no one stands.
     #[serde(default)]
     person_phantoms: usize,
+    /// The lethal voxels of those cells: leaves seen in the last 3 s,
+    /// leaves not, nothing within 5 cm, objects (`EndVoxels`).
+    #[serde(default)]
+    end_voxels: [usize; 4],
     /// Artificial-object pixels called plant on the last touch frame, %.
     collateral: Option<f64>,
     failures: Vec<String>,
@@ -152,6 +156,10 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
         helper_named: r.helper_named.len(),
         blocked_at_end: r.blocked_at_end,
         person_phantoms: r.person_phantoms.len(),
+        end_voxels: {
+            let e = r.end_voxels;
+            [e.leaves_seen, e.leaves_unseen, e.nothing_there, e.objects]
+        },
         collateral: r.refine_checks.last().map(|c| c.obstacle_as_plant * 100.0),
         failures: r.failures(&scenario),
         sim_s: r.sim_time,
@@ -205,6 +213,7 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         helper_named: 0,
         blocked_at_end: 0,
         person_phantoms: 0,
+        end_voxels: [0; 4],
         collateral: None,
         failures: vec![why.clone()],
         sim_s: 0.0,
@@ -256,6 +265,13 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     let phantom_only =
         count(&|o| o.reachable && !o.goal_reached && o.person_phantoms > 0 && o.person_phantoms == o.blocked_at_end);
     let phantoms: usize = all.iter().filter(|o| o.reachable && !o.goal_reached).map(|o| o.person_phantoms).sum();
+    let mut end_voxels = [0usize; 4];
+    for o in all.iter().filter(|o| o.reachable && !o.goal_reached) {
+        for (sum, v) in end_voxels.iter_mut().zip(o.end_voxels) {
+            *sum += v;
+        }
+    }
+    let end_total: usize = end_voxels.iter().sum();
     let mut per_blockage: Vec<f64> =
         all.iter().filter(|o| o.blockages > 0).map(|o| o.touches as f64 / o.blockages as f64).collect();
     let mut stuck: Vec<f64> = all.iter().map(|o| o.stuck_events as f64).collect();
@@ -279,6 +295,11 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += &format!(
         "| of the missed: blocked at the end / by a person's voxels where no one stands (cells) / by those alone | \
          {missed_blocked} / {phantom_runs} ({phantoms}) / {phantom_only} |\n"
+    );
+    s += &format!(
+        "| of the missed: the lethal voxels closing the way at the end, leaves seen in the last 3 s / leaves not / \
+         nothing within 5 cm / objects | {} |\n",
+        end_voxels.map(|v| format!("{v} ({:.0} %)", pct(v, end_total))).join(" / ")
     );
     s += &format!("| real-obstacle cells freed | {freed} |\n");
     s += &format!("| freed cells no path could reach (walled off by lethal cells; not failures) | {walled} |\n");
