@@ -778,7 +778,11 @@ impl Refiner {
                 new_row.min_cos =
                     if let GuardDecision::Narrowed { min_cos, .. } = guard { Some(min_cos) } else { None };
                 let row = self.head.push_row(new_row)?;
-                self.anchors.anchor(row, touched.iter().map(|&key| map.centre_of(key)));
+                // In key order: anchoring keeps the first point per cell,
+                // and a hash set's order differs from process to process.
+                let mut keys: Vec<VoxelKey> = touched.iter().copied().collect();
+                keys.sort_unstable();
+                self.anchors.anchor(row, keys.into_iter().map(|key| map.centre_of(key)));
                 Some(row)
             }
         };
