@@ -1279,6 +1279,9 @@ impl<'s> Navigator<'s> {
             self.refiner = Some(Refiner::new(r.head().clone(), self.config.refine)?);
         }
         (self.goal, self.stuck, self.blocked_since, self.path, self.last_stamp) = (None, None, None, None, None);
+        // What was found in the old map's cells, and when it last reported.
+        self.evidence.borrow_mut().clear();
+        self.reported_at = None;
         self.progress.reset();
         Ok(())
     }
