@@ -61,6 +61,13 @@ pub struct RowSpec {
     pub end_variety: Option<Variety>,
 }
 
+impl RowSpec {
+    /// The variety of the leaves spilling over the row's end, if any do.
+    pub fn overgrowth_variety(&self) -> Option<Variety> {
+        (self.end_overgrowth > 0.0).then(|| self.end_variety.unwrap_or(self.variety))
+    }
+}
+
 fn default_spacing() -> f64 {
     0.5
 }
@@ -467,8 +474,7 @@ fn build_row(row: &RowSpec, rng: &mut ChaCha8Rng, prims: &mut Vec<Primitive>) {
             }
         }
     }
-    if row.end_overgrowth > 0.0 {
-        let variety = row.end_variety.unwrap_or(row.variety);
+    if let Some(variety) = row.overgrowth_variety() {
         let end = b + along * 0.15;
         let steps = (row.end_overgrowth / 0.15).ceil() as usize;
         for k in 0..steps {
@@ -1025,6 +1031,21 @@ mod tests {
         assert!(!inner[rim], "but the cell's centre is outside the torso at every height");
         assert!(inner[leg] && grazing[leg]);
         assert!(inner.iter().zip(&grazing).all(|(i, g)| !i || *g), "inner cells are obstacle cells");
+    }
+
+    /// What the campaign report groups bays by: an end that is not
+    /// overgrown has no overgrowth variety, one without its own variety
+    /// has the row's.
+    #[test]
+    fn an_overgrown_end_has_its_own_variety_or_the_rows() {
+        let row: RowSpec = toml::from_str("from = [0.0, 0.0]\nto = [0.0, 3.0]\nvariety = \"shadow\"").unwrap();
+        assert_eq!(row.overgrowth_variety(), None);
+        let bare = RowSpec { end_variety: Some(Variety::Flowering), ..row.clone() };
+        assert_eq!(bare.overgrowth_variety(), None, "a variety without leaves is no overgrowth");
+        let own = RowSpec { end_overgrowth: 0.8, ..row.clone() };
+        assert_eq!(own.overgrowth_variety(), Some(Variety::Shadow));
+        let other = RowSpec { end_overgrowth: 0.8, end_variety: Some(Variety::Flowering), ..row };
+        assert_eq!(other.overgrowth_variety(), Some(Variety::Flowering));
     }
 
     proptest! {

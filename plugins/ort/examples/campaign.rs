@@ -22,6 +22,7 @@ use plantnav::head::CosineHead;
 use plantnav::log_sink::NullSink;
 use plantnav::stats::quantile;
 use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
+use plantnav_sim::Variety;
 use plantnav_sim::campaign;
 use plantnav_sim::runner::{RunOptions, run_with_model};
 use plantnav_sim::scenario::Scenario;
@@ -86,6 +87,9 @@ struct Outcome {
     goal_reached: bool,
     /// Overgrown row ends (blockages the touch budget is counted by).
     blockages: usize,
+    /// The varieties of those overgrown ends, sorted, each once.
+    #[serde(default)]
+    overgrowth: Vec<String>,
     touches: usize,
     stuck_events: usize,
     refinements: usize,
@@ -143,6 +147,18 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
         reachable: scenario.spec.expect.goal_reached.unwrap_or(false),
         goal_reached: r.goal_reached,
         blockages: scenario.world.rows.iter().filter(|row| row.end_overgrowth > 0.0).count(),
+        overgrowth: {
+            let mut v: Vec<String> = scenario
+                .world
+                .rows
+                .iter()
+                .filter_map(|r| r.overgrowth_variety())
+                .map(|v| v.name().to_string())
+                .collect();
+            v.sort();
+            v.dedup();
+            v
+        },
         touches: r.touched_parts,
         stuck_events: r.stuck_events.len(),
         refinements: r.refinements,
@@ -200,6 +216,7 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         reachable: false,
         goal_reached: false,
         blockages: 0,
+        overgrowth: Vec::new(),
         touches: 0,
         stuck_events: 0,
         refinements: 0,
@@ -290,6 +307,28 @@ fn report(args: &Args, results: &BTreeMap<u64, Outcome>) -> String {
     s += "| figure | value |\n|---|---|\n";
     s += &format!("| scenarios passing every check | {passed} of {n} ({:.1} %) |\n", pct(passed, n));
     s += &format!("| reachable goals reached | {reached} of {reachable} ({:.1} %) |\n", pct(reached, reachable));
+    // The shipped model never saw the flowering variety: its bays are the
+    // ones a touch must teach, the rest show the loop without that limit.
+    let reached_where = |f: &dyn Fn(&Outcome) -> bool| {
+        let (a, b) = (count(&|o| o.reachable && o.goal_reached && f(o)), count(&|o| o.reachable && f(o)));
+        format!("{a} of {b} ({:.0} %)", pct(a, b))
+    };
+    let has = |o: &Outcome, v: &str| o.overgrowth.iter().any(|x| x == v);
+    s += &format!(
+        "| reachable goals reached, bays with flowering overgrowth (the variety the shipped model never saw) / without | \
+         {} / {} |\n",
+        reached_where(&|o| has(o, Variety::Flowering.name())),
+        reached_where(&|o| !has(o, Variety::Flowering.name())),
+    );
+    let by_variety: Vec<String> = Variety::ALL
+        .iter()
+        .map(|v| format!("{} {}", v.name(), reached_where(&|o| has(o, v.name()))))
+        .chain(std::iter::once(format!("none {}", reached_where(&|o| o.overgrowth.is_empty()))))
+        .collect();
+    s += &format!(
+        "| reachable goals reached by the variety overgrowing a row end (a bay counts under each of its own) | {} |\n",
+        by_variety.join(" / ")
+    );
     s +=
         &format!("| reachable goals missed: with no touch / after touches | {missed_untouched} / {missed_touched} |\n");
     s += &format!(
