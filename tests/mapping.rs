@@ -281,17 +281,24 @@ fn where_only_a_person_was_seen_is_lethal_and_a_bad_people_mask_is_an_error() {
     // a bystander the robot turned away from is still standing there.
     let face = Point3::new(2.0, 0.0, 0.3);
     assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty());
-    let mut blind = frame(&scene, 6.5);
-    blind.depth = plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap();
-    map.integrate(&blind).unwrap();
+    let mut unseen = frame(&scene, 6.5);
+    let mask = person.mask_of(&unseen.depth, &unseen.intrinsics, &unseen.t_map_camera);
+    let depth: Vec<f32> = unseen.depth.data().iter().zip(&mask).map(|(d, m)| if *m { 0.0 } else { *d }).collect();
+    unseen.depth = plantnav::camera::DepthImage::new(160, 120, depth).unwrap();
+    map.integrate(&unseen).unwrap();
     assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "kept 2.5 s after");
-    let mut away = blind.clone();
+    let mut away = unseen.clone();
     away.t_map_camera = optical_pose(Point3::new(0.0, 0.0, 0.6), std::f64::consts::PI, 0.35);
     away.stamp = 7.5;
     map.integrate(&away).unwrap();
     assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "kept out of view 3.5 s after");
-    blind.stamp = 8.0;
-    map.integrate(&blind).unwrap();
+    // A blind frame (leaves against the lens) is no look.
+    let blind =
+        Frame { depth: plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap(), ..unseen.clone() };
+    map.integrate(&Frame { stamp: 7.8, ..blind }).unwrap();
+    assert!(!map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "kept by a blind frame 3.8 s after");
+    unseen.stamp = 8.0;
+    map.integrate(&unseen).unwrap();
     assert!(map.voxels_in_sphere(&face, 0.04).unwrap().is_empty(), "forgotten in view 4 s after");
 }
 
@@ -303,12 +310,12 @@ fn tall_box(class: SemanticClass, traversability: f32) -> (LabelledBox, Point3<f
 }
 
 /// The close view at `stamp`: with the box's pixels a person (`person`),
-/// or with no return at all (the person gone, nothing else in range).
+/// or without the box (the person gone: the floor where they stood).
 fn close_up(scene: &SyntheticScene, stamp: f64, person: Option<&LabelledBox>) -> Frame {
-    let f = scene.render(&camera(), &optical_pose(Point3::new(1.3, 0.0, 0.6), 0.0, 0.35), 4, 0.9, stamp).unwrap();
+    let pose = optical_pose(Point3::new(1.3, 0.0, 0.6), 0.0, 0.35);
     match person {
-        Some(b) => with_person_in(f, b),
-        None => Frame { depth: plantnav::camera::DepthImage::new(160, 120, vec![0.0; 160 * 120]).unwrap(), ..f },
+        Some(b) => with_person_in(scene.render(&camera(), &pose, 4, 0.9, stamp).unwrap(), b),
+        None => SyntheticScene::ground_only().render(&camera(), &pose, 4, 0.9, stamp).unwrap(),
     }
 }
 

@@ -177,7 +177,8 @@ const PERSON_DECAY_S: f64 = 3.0;
 const PERSON_REACH_M: f64 = 0.7;
 
 /// Frames with a smaller share of pixels with a return clear nothing by
-/// `no_return_clearing`.
+/// `no_return_clearing` and forget no person: the sensor is blind
+/// (something right in front of the lens), it did not look.
 const MIN_RETURN_SHARE: f64 = 0.5;
 
 /// Whether the ray through camera point `p_c` meets the floor (z = 0)
@@ -218,7 +219,8 @@ impl VoxelMap {
     /// Forgets the person in the voxels whose person was last seen more
     /// than [`PERSON_DECAY_S`] before `now`, whose column (the voxel or any
     /// below it down to the floor, z = 0) lies in this frame's view (`k`,
-    /// `t_map_camera`, within `max_range`), and within [`PERSON_REACH_M`]
+    /// `t_map_camera`, within `max_range`; only frames that are not blind,
+    /// see [`MIN_RETURN_SHARE`]), and within [`PERSON_REACH_M`]
     /// of which no person was seen since; returns how many voxels that
     /// dropped (those only a person ever returned from).
     fn forget_people(
@@ -323,11 +325,8 @@ impl VoxelMap {
         // A frame mostly without returns is a sensor that sees nothing
         // (something right in front of the lens), not open space.
         let returns = frame.depth.data().iter().filter(|v| crate::camera::is_valid_depth(**v)).count();
-        let (near, far) = if (returns as f64) < MIN_RETURN_SHARE * frame.depth.data().len() as f64 {
-            (0.0, 0.0)
-        } else {
-            (near, far)
-        };
+        let blind = (returns as f64) < MIN_RETURN_SHARE * frame.depth.data().len() as f64;
+        let (near, far) = if blind { (0.0, 0.0) } else { (near, far) };
         // Rays of pixels without a return (see `no_return_clearing`), apart from the others.
         let (mut nr_t_end, mut nr_ends) = (Vec::new(), Vec::new());
         for row in 0..k.height {
@@ -505,7 +504,12 @@ impl VoxelMap {
             self.dirty_columns.insert(key.column());
         }
         stats.voxels_hit = scratch.hits.len();
-        stats.voxels_removed += self.forget_people(stamp, k, &t);
+        // A blind frame is no look at where a person was either: a robot
+        // that pushes its camera into leaves beside a bystander must not
+        // forget them (campaign bay 00056, backing up into the foliage).
+        if !blind {
+            stats.voxels_removed += self.forget_people(stamp, k, &t);
+        }
         self.scratch = scratch;
         Ok(stats)
     }
