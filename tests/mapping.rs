@@ -275,7 +275,8 @@ fn where_only_a_person_was_seen_is_lethal_and_a_bad_people_mask_is_an_error() {
     let mut short = frame(&scene, 9.0);
     short.people = Some(vec![true; 3]);
     assert!(map.integrate(&short).is_err(), "a people mask of the wrong size is an error");
-    // Looked at but not seen (a frame of nothing from the same pose), what
+    // Looked at but not seen (a frame from the same pose where the
+    // person's pixels return nothing and the floor returns), what
     // only the person returned is forgotten 3 s after they were last seen:
     // no ray could ever clear it from behind leaves. Out of view it stays:
     // a bystander the robot turned away from is still standing there.
