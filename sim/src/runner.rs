@@ -454,6 +454,7 @@ impl<'a> Run<'a> {
         let (v, omega) = match &outcome {
             _ if backing => (-BACK_OFF_SPEED, 0.0),
             PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
+            PlanOutcome::Blocked(_) if self.person_within_sweep() => (0.0, 0.0),
             PlanOutcome::Blocked(_) => (0.0, self.turn_to_blockage().unwrap_or(0.0)),
         };
         self.withdraw_touch(&outcome, t);
@@ -809,6 +810,24 @@ impl<'a> Run<'a> {
         let centre = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
         let err = self.robot.heading_error(centre);
         Some(if err.abs() <= FACING_RAD { 0.0 } else { TURN_GAIN * err })
+    }
+
+    /// Whether a cell lethal by a person (or beside one) lies within the
+    /// circle the body sweeps turning on the spot, plus a cell: a robot
+    /// that turns then may strike someone who walked up to it while it
+    /// stood still (campaign bay `campaign_3_00095`), as a rotation
+    /// checked against the costmap would not.
+    fn person_within_sweep(&self) -> bool {
+        let g = *self.nav.costmap().geometry();
+        let r = self.scenario.spec.robot.body.circumscribed_radius() + g.resolution;
+        let k = (r / g.resolution).ceil() as i32;
+        (-k..=k).any(|dj| {
+            (-k..=k).any(|di| {
+                let (dx, dy) = (f64::from(di) * g.resolution, f64::from(dj) * g.resolution);
+                dx.hypot(dy) <= r
+                    && self.nav.cause_at(self.robot.x + dx, self.robot.y + dy).is_some_and(|c| c.by_person())
+            })
+        })
     }
 
     /// Whether the robot stands where the planner may not start because of

@@ -36,3 +36,20 @@ fn ten_generated_greenhouses_free_no_real_obstacle() {
     }
     println!("reachable goals reached: {reached} of {reachable}");
 }
+
+/// Seed 3's bay 95: the helper walks up to the robot standing blocked and
+/// touches the leaves 0.4 m from its centre; the robot must not turn on
+/// the spot to face the blockage while their cells lie within the circle
+/// its body sweeps (it did, struck them in 2 places and stayed wedged).
+#[test]
+fn a_blocked_robot_does_not_turn_into_the_helper_beside_it() {
+    let files = ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
+    let mut model = OrtSceneModel::load(&OrtConfig::new(files.onnx)).unwrap();
+    let head = CosineHead::load(&files.head).unwrap();
+    let s = campaign::generate(3, 95).unwrap();
+    let options = RunOptions { person_detector: true, ..Default::default() };
+    let r = run_with_model(&s, &options, &mut NullSink, &mut model, head).unwrap();
+    assert!(r.touched_parts > 0, "the helper touched something beside the robot");
+    assert!(r.people_met.is_empty(), "the body met the helper at {:?}", r.people_met);
+    assert!(r.contacts.is_empty(), "the body met something at {:?}", r.contacts);
+}
