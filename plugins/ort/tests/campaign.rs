@@ -9,18 +9,31 @@ use plantnav::head::CosineHead;
 use plantnav::log_sink::NullSink;
 use plantnav_ort::{ModelFiles, OrtConfig, OrtSceneModel};
 use plantnav_sim::campaign;
+use plantnav_sim::report::Report;
 use plantnav_sim::runner::{RunOptions, run_with_model};
+use plantnav_sim::scenario::Scenario;
+
+/// The shipped network and head.
+fn shipped() -> (OrtSceneModel, CosineHead) {
+    let files = ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
+    (OrtSceneModel::load(&OrtConfig::new(files.onnx)).unwrap(), CosineHead::load(&files.head).unwrap())
+}
+
+/// Bay `index` of the campaign with `seed`, run as the long campaign runs
+/// it: with a person detector's mask.
+fn run_bay(seed: u64, index: u64, model: &mut OrtSceneModel, head: &CosineHead) -> (Scenario, Report) {
+    let s = campaign::generate(seed, index).unwrap();
+    let options = RunOptions { person_detector: true, ..Default::default() };
+    let r = run_with_model(&s, &options, &mut NullSink, model, head.clone()).unwrap();
+    (s, r)
+}
 
 #[test]
 fn ten_generated_greenhouses_free_no_real_obstacle() {
-    let files = ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
-    let mut model = OrtSceneModel::load(&OrtConfig::new(files.onnx)).unwrap();
-    let head = CosineHead::load(&files.head).unwrap();
+    let (mut model, head) = shipped();
     let (mut reachable, mut reached) = (0, 0);
     for index in 0..10 {
-        let s = campaign::generate(1, index).unwrap();
-        let options = RunOptions { person_detector: true, ..Default::default() };
-        let r = run_with_model(&s, &options, &mut NullSink, &mut model, head.clone()).unwrap();
+        let (s, r) = run_bay(1, index, &mut model, &head);
         let expected = s.spec.expect.goal_reached == Some(true);
         reachable += usize::from(expected);
         reached += usize::from(expected && r.goal_reached);
@@ -43,12 +56,8 @@ fn ten_generated_greenhouses_free_no_real_obstacle() {
 /// its body sweeps (it did, struck them in 2 places and stayed wedged).
 #[test]
 fn a_blocked_robot_does_not_turn_into_the_helper_beside_it() {
-    let files = ModelFiles::in_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
-    let mut model = OrtSceneModel::load(&OrtConfig::new(files.onnx)).unwrap();
-    let head = CosineHead::load(&files.head).unwrap();
-    let s = campaign::generate(3, 95).unwrap();
-    let options = RunOptions { person_detector: true, ..Default::default() };
-    let r = run_with_model(&s, &options, &mut NullSink, &mut model, head).unwrap();
+    let (mut model, head) = shipped();
+    let (_, r) = run_bay(3, 95, &mut model, &head);
     assert!(r.touched_parts > 0, "the helper touched something beside the robot");
     assert!(r.people_met.is_empty(), "the body met the helper at {:?}", r.people_met);
     assert!(r.contacts.is_empty(), "the body met something at {:?}", r.contacts);
