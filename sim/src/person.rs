@@ -173,9 +173,10 @@ impl Person {
         queued
     }
 
-    /// Keeps the person out of a disc (a moving robot, with room to spare)
-    /// on their next steps; `None` lets them walk anywhere. People do not
-    /// walk into a machine that is moving, nor up to it from behind.
+    /// Keeps the person out of a disc (the robot: with room to spare while
+    /// it moves, their body's half width while it stands) on their next
+    /// steps; `None` lets them walk anywhere. People do not walk into a
+    /// machine that is moving, nor up to it from behind, nor through one.
     pub fn keep_clear_of(&mut self, disc: Option<([f64; 2], f64)>) {
         self.keep_clear = disc;
     }

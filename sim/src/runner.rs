@@ -251,6 +251,11 @@ const ASIDE_M: f64 = 0.9;
 /// (their body's half width and a step to spare).
 const YIELD_M: f64 = 0.5;
 
+/// How far people keep from a standing robot's circumscribed circle,
+/// metres: their body's half width (legs 0.18 m), so they never walk
+/// through it, though they may come up to it.
+const BODY_HALF_WIDTH_M: f64 = 0.2;
+
 impl Judge {
     fn new(scenario: &Scenario, world: &World, g: &CostmapGeometry) -> Self {
         let band = scenario.spec.costmap.plant_layer;
@@ -466,10 +471,12 @@ impl<'a> Run<'a> {
             eprintln!("{}", self.trace_line(t, (v, omega), moved, &outcome));
         }
         if let Some(p) = &mut self.person {
-            // People keep their distance from a machine that moves.
+            // People keep their distance from a machine that moves, and
+            // never walk through one that stands (they wait at its side).
             let moving = v != 0.0 || omega != 0.0;
-            let reach = self.scenario.spec.robot.body.circumscribed_radius() + YIELD_M;
-            p.keep_clear_of(moving.then_some(([self.robot.x, self.robot.y], reach)));
+            let spare = if moving { YIELD_M } else { BODY_HALF_WIDTH_M };
+            let reach = self.scenario.spec.robot.body.circumscribed_radius() + spare;
+            p.keep_clear_of(Some(([self.robot.x, self.robot.y], reach)));
             p.step(dt);
         }
         if let Some(NavEvent::Stuck(e)) = self.nav.check_progress(v, omega)? {

@@ -111,6 +111,17 @@ fn suite_touches_that_show_nothing_imprint_nothing() {
 }
 
 #[test]
+fn a_helper_behind_a_standing_robot_in_a_narrow_aisle_does_not_walk_through_it() {
+    // The helper comes down a 0.92 m aisle from behind the stuck robot to
+    // touch the overgrowth at its exit. There is no room to pass: they wait
+    // behind it. They used to walk through the standing body (5 places).
+    let s = scenario("suite/narrow_aisle_exit_overgrowth.toml");
+    let r = run(&s);
+    assert!(!r.stuck_events.is_empty(), "the overgrown exit blocks the robot");
+    assert!(r.people_met.is_empty(), "the body met the helper at {:?}", r.people_met);
+}
+
+#[test]
 fn a_head_refined_in_one_greenhouse_frees_nothing_in_another() {
     // The report: the demo's own refined head, loaded into the
     // scenario with a person in the aisle, planned through the person.
