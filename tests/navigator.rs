@@ -302,6 +302,12 @@ fn bad_settings_and_requests_name_the_problem() {
     let mut c = config();
     c.refine.frames = 0;
     assert!(Navigator::new(c).unwrap_err().to_string().contains("refine"));
+    for bad in [f64::NAN, -1.0, 1e4] {
+        let mut c = config();
+        c.planner.wait_for_movers_s = bad;
+        let e = Navigator::new(c).unwrap_err().to_string();
+        assert!(e.contains("planner.wait_for_movers_s"), "{e}");
+    }
 
     let mut nav = Navigator::new(config()).unwrap();
     assert!(matches!(nav.plan(), Err(NavigatorError::NotReady("goal"))));
@@ -754,4 +760,77 @@ fn a_blocking_cause_serialises_as_its_kind_and_counts() {
         json(BlockingCause::BesidePerson { voxels: 2 }),
         serde_json::json!({"kind": "beside_person", "voxels": 2})
     );
+}
+
+/// Open floor; with `mover`, something 0.4 m tall stands across all of it
+/// 1.4 m ahead (seen whole, so there is no way round it). Lower than the
+/// camera: the rays that would clear a taller one's voxels near the
+/// camera's height meet this scene's endless floor only at grazing angles.
+fn open_aisle(mover: bool) -> RowEnd {
+    let mut scene = SyntheticScene::ground_only();
+    if mover {
+        scene =
+            scene.with_box(LabelledBox::new([1.4, -1.5, 0.0], [1.7, 1.5, 0.4], SemanticClass::ArtificialObject, 0.0));
+    }
+    RowEnd { scene, ..row_end() }
+}
+
+/// Frames of `scene` from `from` for `seconds`, planning after each: the
+/// plans' holds and events.
+fn watch(scene: &RowEnd, nav: &mut Navigator<'_>, from: f64, seconds: f64) -> (Vec<bool>, Vec<NavEvent>) {
+    let (mut holds, mut events) = (Vec::new(), Vec::new());
+    for i in 0..(seconds / DT).round() as usize {
+        scene.step(nav, from + i as f64 * DT);
+        let planned = nav.plan().unwrap();
+        holds.push(planned.hold);
+        events.extend(planned.events);
+    }
+    (holds, events)
+}
+
+#[test]
+fn something_that_steps_into_the_open_aisle_is_waited_for_then_reported() {
+    let (open, closed) = (open_aisle(false), open_aisle(true));
+    let mut nav = open.navigator(2);
+    assert!(nav.plan().unwrap().outcome.is_path(), "the aisle is open");
+    let wait = config().planner.wait_for_movers_s;
+    // It stays: the robot holds still for `wait_for_movers_s`, then says
+    // it is stuck (the aisle is closed: no detour).
+    let (holds, events) = watch(&closed, &mut nav, 1.0, wait + 2.0);
+    assert!(holds[0], "the first plan after it stepped in holds");
+    assert!(
+        matches!(events.first(), Some(NavEvent::Waiting { cells, .. }) if !cells.is_empty()),
+        "{:?}",
+        kinds(&events)
+    );
+    let held = holds.iter().take_while(|&&h| h).count() as f64 * DT;
+    assert!((wait - DT..=wait + DT).contains(&held), "held {held} s for a {wait} s wait");
+    assert!(holds.iter().skip_while(|&&h| h).all(|&h| !h), "the wait is spent once: {holds:?}");
+    let stuck = events.iter().filter(|e| matches!(e, NavEvent::Stuck(_))).count();
+    assert_eq!(stuck, 1, "then stuck: {:?}", kinds(&events));
+}
+
+#[test]
+fn something_that_crosses_the_aisle_and_leaves_is_not_reported() {
+    let (open, closed) = (open_aisle(false), open_aisle(true));
+    let mut nav = open.navigator(2);
+    assert!(nav.plan().unwrap().outcome.is_path(), "the aisle is open");
+    let (holds, events) = watch(&closed, &mut nav, 1.0, 1.0);
+    assert!(holds.iter().all(|&h| h), "holding while it stands there: {holds:?}");
+    // It walks on; the camera sees the floor where it stood.
+    let (holds, more) = watch(&open, &mut nav, 2.0, 2.0);
+    assert!(!holds.last().unwrap(), "{holds:?}");
+    assert!(nav.plan().unwrap().outcome.is_path(), "the way is open again");
+    let all: Vec<_> = events.iter().chain(&more).cloned().collect();
+    assert!(!all.iter().any(|e| matches!(e, NavEvent::Stuck(_))), "never stuck: {:?}", kinds(&all));
+}
+
+#[test]
+fn what_stood_there_from_the_start_is_not_waited_for() {
+    // Never seen as bare floor: an obstacle, not something that moved in.
+    let closed = open_aisle(true);
+    let mut nav = closed.navigator(2);
+    let planned = nav.plan().unwrap();
+    assert!(!planned.hold && !planned.outcome.is_path());
+    assert!(matches!(planned.events.as_slice(), [NavEvent::Stuck(_)]), "{:?}", kinds(&planned.events));
 }

@@ -64,6 +64,10 @@ pub struct Report {
     pub path_at_end: bool,
     /// Stuck moments.
     pub stuck_events: Vec<StuckReport>,
+    /// Times the robot held still for something that moved into its path
+    /// ([`NavEvent::Waiting`](plantnav::navigator::NavEvent::Waiting)), and
+    /// for how many cells in all.
+    pub waits: (usize, usize),
     /// Refinements that added a row to the head.
     pub refinements: usize,
     /// Hand keypoints the navigator ignored, by reason.
@@ -174,6 +178,7 @@ impl Report {
             blocked_before_refinement: false,
             path_at_end: false,
             stuck_events: Vec::new(),
+            waits: (0, 0),
             refinements: 0,
             touches_ignored: Vec::new(),
             refine_reports: Vec::new(),
@@ -295,6 +300,9 @@ impl std::fmt::Display for Report {
         writeln!(f, "  goal reached: {} (final distance {:.2} m)", self.goal_reached, self.final_distance)?;
         for s in &self.stuck_events {
             writeln!(f, "  {}", plantnav::navigator::describe_stuck(s))?;
+        }
+        if self.waits.0 > 0 {
+            writeln!(f, "  held still {} times for {} cells that moved into the path", self.waits.0, self.waits.1)?;
         }
         writeln!(
             f,

@@ -451,24 +451,28 @@ impl<'a> Run<'a> {
         self.judge.observe(&rendered, &rig, &g);
         self.perceive(&rendered, &rig, step, t)?;
         self.touch(world_now, &rig, &rendered, step, t)?;
-        let outcome = self.plan(world, &rendered, step)?;
+        let (outcome, hold) = self.plan(world, &rendered, step)?;
         self.check_obstacles(t);
         // A robot whose motion met something backs away and plans again,
         // as one standing where the planner may not start because of it.
         let backing = self.wedged || (matches!(outcome, PlanOutcome::Blocked(_)) && self.against_a_contact());
         let (v, omega) = match &outcome {
             _ if backing => (-BACK_OFF_SPEED, 0.0),
+            _ if hold => (0.0, 0.0),
             PlanOutcome::Path(p) => follow(&self.robot, &p.waypoints, CONTROLLER_LOOKAHEAD),
             PlanOutcome::Blocked(_) if self.person_within_sweep() => (0.0, 0.0),
             PlanOutcome::Blocked(_) => (0.0, self.turn_to_blockage().unwrap_or(0.0)),
         };
         self.withdraw_touch(&outcome, t);
-        self.ask_for_touch(world_now, &rig, &outcome, t);
+        // A robot holding for what moved in has not said it is stuck.
+        if !hold {
+            self.ask_for_touch(world_now, &rig, &outcome, t);
+        }
         self.clear_the_way(world, &outcome, t);
         let moved = self.robot.drive(world_now, v, omega, dt);
         self.wedged = self.feel_contacts(world_now, (v, omega), t)? && moved < WEDGED_M;
         if self.options.trace {
-            eprintln!("{}", self.trace_line(t, (v, omega), moved, &outcome));
+            eprintln!("{}", self.trace_line(t, (v, omega), moved, &outcome, hold));
         }
         if let Some(p) = &mut self.person {
             // People keep their distance from a machine that moves, and
@@ -636,7 +640,8 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
-    fn plan(&mut self, world: &World, rendered: &RenderedFrame, step: usize) -> Result<PlanOutcome, SimError> {
+    /// The navigator's plan, and whether it says to hold still.
+    fn plan(&mut self, world: &World, rendered: &RenderedFrame, step: usize) -> Result<(PlanOutcome, bool), SimError> {
         let planned = self.nav.plan()?;
         self.times[4].push(planned.plan_ms);
         for (stage, v) in ["render", "model", "fuse", "costmap", "plan"].iter().zip(&self.times) {
@@ -647,8 +652,13 @@ impl<'a> Run<'a> {
             self.report.path_at_start = planned.outcome.is_path();
         }
         for e in planned.events {
-            if let NavEvent::Stuck(r) = e {
-                self.on_stuck(r, rendered);
+            match e {
+                NavEvent::Stuck(r) => self.on_stuck(r, rendered),
+                NavEvent::Waiting { cells, .. } => {
+                    self.report.waits.0 += 1;
+                    self.report.waits.1 += cells.len();
+                }
+                _ => {}
             }
         }
         match &planned.outcome {
@@ -724,7 +734,7 @@ impl<'a> Run<'a> {
                 self.first_costmap.get_or_insert_with(|| (self.nav.costmap().clone(), Vec::new()));
             }
         }
-        Ok(planned.outcome)
+        Ok((planned.outcome, planned.hold))
     }
 
     /// Real obstacle cells that were lethal and are passable now: freed
@@ -927,12 +937,15 @@ impl<'a> Run<'a> {
         }
     }
 
-    fn trace_line(&self, t: f64, (v, omega): (f64, f64), moved: f64, outcome: &PlanOutcome) -> String {
+    fn trace_line(&self, t: f64, (v, omega): (f64, f64), moved: f64, outcome: &PlanOutcome, hold: bool) -> String {
         let r = &self.robot;
-        let plan = match outcome {
+        let mut plan = match outcome {
             PlanOutcome::Path(p) => format!("{:.2} m", p.length),
             PlanOutcome::Blocked(b) => format!("blocked by {} cells", b.blocking_cells.len()),
         };
+        if hold {
+            plan.push_str(", holding for what moved in");
+        }
         let person = self.person.as_ref().map_or(String::new(), |p| {
             let at = p.position();
             let touching = if p.touching().is_some() { " touching" } else { "" };

@@ -84,12 +84,22 @@ pub struct PlanningConfig {
     pub unknown_cost: u8,
     /// Weight of cell cost against distance.
     pub cost_weight: f64,
+    /// How long the robot holds still for cells that moved into its path
+    /// (seen as bare floor, then lethal) before it takes a detour round
+    /// them or reports being stuck, seconds; 0 never waits. See
+    /// `navigator::movers`.
+    pub wait_for_movers_s: f64,
 }
 
 impl Default for PlanningConfig {
     fn default() -> Self {
         let p = PlannerConfig::default();
-        Self { allow_unknown: p.allow_unknown, unknown_cost: p.unknown_cost, cost_weight: p.cost_weight }
+        Self {
+            allow_unknown: p.allow_unknown,
+            unknown_cost: p.unknown_cost,
+            cost_weight: p.cost_weight,
+            wait_for_movers_s: 5.0,
+        }
     }
 }
 
@@ -134,6 +144,9 @@ const MAX_CELLS_PER_SIDE: f64 = 20_000.0;
 const RESOLUTION_RANGE: std::ops::RangeInclusive<f64> = 0.01..=1.0;
 /// Largest footprint side and inflation radius, metres.
 const MAX_ROBOT_M: f64 = 10.0;
+/// Longest hold for something that moved into the path, seconds: longer
+/// is a robot that has stopped working, not one that waits.
+const MAX_WAIT_S: f64 = 60.0;
 
 fn invalid(field: &str, message: impl std::fmt::Display) -> NavigatorError {
     NavigatorError::Config { field: field.into(), message: message.to_string() }
@@ -157,6 +170,10 @@ impl NavigatorConfig {
         }
         self.inflation().validate().map_err(|m| invalid("costmap.inflation_radius", m))?;
         self.planner_config().validate().map_err(|e| invalid("planner", e))?;
+        let w = self.planner.wait_for_movers_s;
+        if !(w.is_finite() && (0.0..=MAX_WAIT_S).contains(&w)) {
+            return Err(invalid("planner.wait_for_movers_s", format!("{w} must be in [0, {MAX_WAIT_S}] s")));
+        }
         self.progress.validate().map_err(|e| invalid("progress", e))?;
         self.refine.validate().map_err(|e| invalid("refine", e))?;
         VoxelMapConfig::validate(&self.voxel_map()).map_err(|e| {

@@ -26,6 +26,7 @@
 //! [`Navigator::save_head`], [`Navigator::load_head`].
 
 mod config;
+mod movers;
 
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
@@ -52,7 +53,8 @@ use crate::refine::{RefineError, RefineReport, Refiner};
 use crate::scene_model::{RgbImage, SceneModel, SceneModelError};
 use crate::touch::{HandKeypoint, HandReach};
 use crate::voxel_map::{VoxelMap, VoxelMapError};
-use rustc_hash::FxHashMap;
+use movers::{Hold, MoverWatch};
+use rustc_hash::{FxHashMap, FxHashSet};
 
 /// Commanded speeds at or below this, m/s, are "not driving": the progress
 /// checker waits instead of counting (waiting at a blockage is not stuck).
@@ -81,6 +83,15 @@ const CONTACT_STAMP_WINDOW_S: f64 = 5.0;
 
 /// A robot this far from where it got stuck faces a new blockage, metres.
 const NEW_BLOCKAGE_DISTANCE: f64 = 0.5;
+
+/// A plan longer than the rest of the path the robot was on by more than
+/// this is a detour, metres.
+const DETOUR_M: f64 = 1.0;
+
+/// Cells that moved in covering less than this are not waited for,
+/// square metres: a person's foot alone covers more (4 cells at 5 cm),
+/// and a leaf's edge seen over floor from closer often covers one or two.
+const MIN_MOVER_AREA_M2: f64 = 0.01 - 1e-9;
 
 /// Artificial voxels in a cell this close to a cell where a person is
 /// (in x and in y, cell centre to cell centre: a square of cells) are
@@ -426,6 +437,15 @@ pub enum NavEvent {
         /// passable cost means the map had it wrong.
         cell_was: Option<u8>,
     },
+    /// Something moved into the path (bare floor seen there turned
+    /// lethal): the robot holds still and watches it for up to
+    /// `planner.wait_for_movers_s` before it detours or reports stuck.
+    Waiting {
+        /// The navigator's time, seconds.
+        time: f64,
+        /// Centres of the cells it waits for, metres.
+        cells: Vec<[f64; 2]>,
+    },
     /// A frame the navigator could not use; the map is unchanged.
     FrameDropped {
         /// The frame's stamp.
@@ -453,10 +473,14 @@ pub struct FrameUpdate {
 pub struct Planned {
     /// Path or blockage.
     pub outcome: PlanOutcome,
-    /// [`NavEvent::Stuck`] or [`NavEvent::Unstuck`] when the state changed.
+    /// [`NavEvent::Stuck`], [`NavEvent::Unstuck`] or [`NavEvent::Waiting`]
+    /// when the state changed.
     pub events: Vec<NavEvent>,
     /// Planning, milliseconds.
     pub plan_ms: f64,
+    /// The robot should hold still: something moved into the path it was
+    /// on (`outcome` is the detour or blockage it would take otherwise).
+    pub hold: bool,
 }
 
 /// The whole loop for one robot.
@@ -494,6 +518,12 @@ pub struct Navigator<'s> {
     evidence: RefCell<FxHashMap<(u32, u32), CellEvidence>>,
     path: Option<crate::planner::Path>,
     last_stamp: Option<f64>,
+    /// Cells that moved into the way (see `movers`).
+    movers: MoverWatch,
+    /// Holding still for cells that moved into the path.
+    hold: Option<Hold>,
+    /// Cells already waited for: a mover that stays is an obstacle.
+    waited: FxHashSet<(u32, u32)>,
 }
 
 impl std::fmt::Debug for Navigator<'_> {
@@ -571,6 +601,9 @@ impl<'s> Navigator<'s> {
             evidence: RefCell::default(),
             path: None,
             last_stamp: None,
+            movers: MoverWatch::default(),
+            hold: None,
+            waited: FxHashSet::default(),
             config,
         })
     }
@@ -763,6 +796,7 @@ impl<'s> Navigator<'s> {
     fn update_costmap(&mut self) -> CellBounds {
         let columns = self.map.take_dirty_columns();
         let changed = self.costmap.update_columns(&self.map, &columns);
+        self.movers.update(self.costmap.master(), &changed, self.last_stamp.unwrap_or(0.0));
         self.sink.voxels(&self.map, &columns);
         self.sink.costmap(self.costmap.master());
         self.evidence.borrow_mut().clear();
@@ -807,6 +841,10 @@ impl<'s> Navigator<'s> {
         let plan_ms = ms(clock);
         let (_, time) = self.base()?;
         let mut events = Vec::new();
+        if let Some(waiting) = self.hold_for_movers(&outcome, time)? {
+            events.extend(waiting);
+            return Ok(Planned { outcome, events, plan_ms, hold: true });
+        }
         match &outcome {
             PlanOutcome::Path(p) => {
                 self.sink.path(&p.waypoints);
@@ -857,7 +895,75 @@ impl<'s> Navigator<'s> {
                 }
             }
         }
-        Ok(Planned { outcome, events, plan_ms })
+        Ok(Planned { outcome, events, plan_ms, hold: false })
+    }
+
+    /// Whether to hold still rather than take `outcome`: `Some` (with
+    /// [`NavEvent::Waiting`] when the hold begins) while cells that moved
+    /// in recently close the path the robot was on and `outcome` is a
+    /// blockage or a detour, for at most `planner.wait_for_movers_s`.
+    fn hold_for_movers(&mut self, outcome: &PlanOutcome, time: f64) -> Result<Option<Vec<NavEvent>>, NavigatorError> {
+        let wait = self.config.planner.wait_for_movers_s;
+        let (base, _) = self.base()?;
+        let Some(was_on) = self.hold.as_ref().map(|h| &h.path).or(self.path.as_ref()).filter(|_| wait > 0.0).cloned()
+        else {
+            return Ok(None);
+        };
+        let master = self.costmap.master();
+        // A cell waited for that is no longer lethal may be waited for again.
+        self.waited.retain(|&(i, j)| master.cost(i, j) == LETHAL_OBSTACLE);
+        let (from, left) = movers::ahead_of(&was_on, (base.position.x, base.position.y));
+        let detour = match outcome {
+            PlanOutcome::Path(p) => p.length > left + DETOUR_M,
+            PlanOutcome::Blocked(_) => true,
+        };
+        let g = *master.geometry();
+        let k = (self.config.inflation().inscribed_radius / g.resolution).ceil() as i64;
+        let mut cells = FxHashSet::default();
+        if detour {
+            for &c in &was_on.cells[from.min(was_on.cells.len())..] {
+                for (n, (di, dj)) in cells_around(&g, c, k) {
+                    if di * di + dj * dj <= k * k
+                        && master.cost(n.0, n.1) == LETHAL_OBSTACLE
+                        && !self.waited.contains(&n)
+                        && self.movers.moved_in_recently(n, time, wait)
+                    {
+                        cells.insert(n);
+                    }
+                }
+            }
+        }
+        if (cells.len() as f64) * g.resolution * g.resolution < MIN_MOVER_AREA_M2 {
+            self.hold = None;
+            return Ok(None);
+        }
+        match &mut self.hold {
+            Some(h) if time - h.since >= wait => {
+                // Waited long enough: what is still there is in the way.
+                self.waited.extend(h.cells.drain().chain(cells));
+                self.hold = None;
+                Ok(None)
+            }
+            Some(h) => {
+                h.cells.extend(cells);
+                Ok(Some(Vec::new()))
+            }
+            None => {
+                let centres = cells.iter().map(|&(i, j)| g.cell_centre(i, j).into()).collect();
+                let text =
+                    format!("t {time:.1} s: {} cells moved into the path; waiting up to {wait:.0} s", cells.len());
+                self.sink.event(EventLevel::Info, &text);
+                self.hold = Some(Hold { since: time, path: was_on, cells });
+                self.path = None;
+                Ok(Some(vec![NavEvent::Waiting { time, cells: centres }]))
+            }
+        }
+    }
+
+    fn forget_movers(&mut self) {
+        self.movers.clear();
+        self.hold = None;
+        self.waited.clear();
     }
 
     /// The blocking cells to report for a blockage of `cells`. The planner
@@ -1279,6 +1385,7 @@ impl<'s> Navigator<'s> {
             self.refiner = Some(Refiner::new(r.head().clone(), self.config.refine)?);
         }
         (self.goal, self.stuck, self.blocked_since, self.path, self.last_stamp) = (None, None, None, None, None);
+        self.forget_movers();
         // What was found in the old map's cells, and when it last reported.
         self.evidence.borrow_mut().clear();
         self.reported_at = None;
@@ -1310,6 +1417,7 @@ impl<'s> Navigator<'s> {
         self.map = map;
         (self.costmap, self.fixed) = build_costmap(&self.config, self.structure.as_ref())?;
         self.map.mark_all_dirty();
+        self.forget_movers();
         self.update_costmap();
         (self.goal, self.stuck, self.blocked_since, self.path, self.last_stamp) = (None, None, None, None, None);
         self.progress.reset();

@@ -92,6 +92,9 @@ struct Outcome {
     overgrowth: Vec<String>,
     touches: usize,
     stuck_events: usize,
+    /// Holds for something that moved into the path.
+    #[serde(default)]
+    waits: usize,
     refinements: usize,
     obstacles_freed: usize,
     /// Freed cells no path could reach (walled off by lethal cells): not failures.
@@ -161,6 +164,7 @@ fn run_one(path: &Path, threads: usize, people: bool) -> Result<Outcome, Box<dyn
         },
         touches: r.touched_parts,
         stuck_events: r.stuck_events.len(),
+        waits: r.waits.0,
         refinements: r.refinements,
         obstacles_freed: r.obstacles_freed.len(),
         obstacles_walled_off: r.obstacles_walled_off.len(),
@@ -219,6 +223,7 @@ fn collect(child: std::process::Child, index: u64, name: &str, file: &Path, cloc
         overgrowth: Vec::new(),
         touches: 0,
         stuck_events: 0,
+        waits: 0,
         refinements: 0,
         obstacles_freed: 0,
         obstacles_walled_off: 0,
