@@ -828,9 +828,58 @@ fn something_that_crosses_the_aisle_and_leaves_is_not_reported() {
 #[test]
 fn what_stood_there_from_the_start_is_not_waited_for() {
     // Never seen as bare floor: an obstacle, not something that moved in.
+    // The robot first plans through the unknown, as a robot that has seen
+    // nothing yet does, so it has a path for the obstacle to close.
     let closed = open_aisle(true);
-    let mut nav = closed.navigator(2);
+    let mut nav = closed.navigator(0);
+    nav.set_base_pose(BasePose { position: Point2::new(0.0, 0.0), yaw: 0.0 }, 0.0).unwrap();
+    assert!(nav.plan().unwrap().outcome.is_path(), "through unknown cells");
+    closed.step(&mut nav, 0.2);
     let planned = nav.plan().unwrap();
     assert!(!planned.hold && !planned.outcome.is_path());
     assert!(matches!(planned.events.as_slice(), [NavEvent::Stuck(_)]), "{:?}", kinds(&planned.events));
+}
+
+#[test]
+fn a_short_way_round_what_moved_in_is_taken_at_once() {
+    // Something steps into one side of the open floor: the new plan passes
+    // beside it, less than `DETOUR_M` longer. No hold, no event.
+    let open = open_aisle(false);
+    let beside = RowEnd {
+        scene: SyntheticScene::ground_only().with_box(LabelledBox::new(
+            [1.4, 0.05, 0.0],
+            [1.7, 0.45, 0.4],
+            SemanticClass::ArtificialObject,
+            0.0,
+        )),
+        ..row_end()
+    };
+    let mut nav = open.navigator(2);
+    assert!(nav.plan().unwrap().outcome.is_path());
+    let (holds, events) = watch(&beside, &mut nav, 1.0, 1.0);
+    assert!(holds.iter().all(|&h| !h), "{holds:?}");
+    assert!(events.is_empty(), "{:?}", kinds(&events));
+    assert!(nav.plan().unwrap().outcome.is_path());
+}
+
+#[test]
+fn waiting_can_be_switched_off_and_a_new_goal_forgets_the_old_path() {
+    let (open, closed) = (open_aisle(false), open_aisle(true));
+    let mut c = config();
+    c.planner.wait_for_movers_s = 0.0;
+    let mut nav = open.navigator_with(c, 2);
+    assert!(nav.plan().unwrap().outcome.is_path());
+    let (holds, events) = watch(&closed, &mut nav, 1.0, 0.4);
+    assert!(holds.iter().all(|&h| !h), "0 never waits: {holds:?}");
+    assert!(matches!(events.first(), Some(NavEvent::Stuck(_))), "{:?}", kinds(&events));
+
+    // With waiting on, a new goal drops the path to the old one: nothing
+    // the robot no longer drives towards is waited for.
+    let mut nav = open.navigator(2);
+    assert!(nav.plan().unwrap().outcome.is_path());
+    nav.set_goal(Point2::new(2.8, 0.0)).unwrap();
+    assert!(nav.path().is_none());
+    closed.step(&mut nav, 1.0);
+    let planned = nav.plan().unwrap();
+    assert!(!planned.hold, "no path was being followed");
 }

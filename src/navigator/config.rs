@@ -87,7 +87,7 @@ pub struct PlanningConfig {
     /// How long the robot holds still for cells that moved into its path
     /// (seen as bare floor, then lethal) before it takes a detour round
     /// them or reports being stuck, seconds; 0 never waits. See
-    /// `navigator::movers`.
+    /// [`NavEvent::Waiting`](super::NavEvent::Waiting).
     pub wait_for_movers_s: f64,
 }
 

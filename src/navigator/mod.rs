@@ -318,6 +318,11 @@ fn cells_around(
     })
 }
 
+/// The cells of the grid within `k` cells of `(i, j)`: the disc, not the square.
+fn cells_within(g: &CostmapGeometry, c: (u32, u32), k: i64) -> impl Iterator<Item = (u32, u32)> + '_ {
+    cells_around(g, c, k).filter(move |(_, (di, dj))| di * di + dj * dj <= k * k).map(|(n, _)| n)
+}
+
 /// What blocks the way.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StuckReport {
@@ -445,6 +450,9 @@ pub enum NavEvent {
         time: f64,
         /// Centres of the cells it waits for, metres.
         cells: Vec<[f64; 2]>,
+        /// The longest it waits, seconds: the plan says `hold` until they
+        /// clear or this has passed.
+        wait_s: f64,
     },
     /// A frame the navigator could not use; the map is unchanged.
     FrameDropped {
@@ -670,7 +678,8 @@ impl<'s> Navigator<'s> {
         self.refiner.as_ref()
     }
 
-    /// The last planned path.
+    /// The last planned path the robot takes (`None` while blocked, and
+    /// while it holds for something that moved in: [`Planned::hold`]).
     pub fn path(&self) -> Option<&crate::planner::Path> {
         self.path.as_ref()
     }
@@ -698,6 +707,8 @@ impl<'s> Navigator<'s> {
         }
         self.goal = Some(goal);
         (self.stuck, self.blocked_since) = (None, None);
+        // The path to the old goal is no route the robot takes now.
+        (self.path, self.hold) = (None, None);
         self.progress.reset();
         Ok(())
     }
@@ -900,19 +911,19 @@ impl<'s> Navigator<'s> {
 
     /// Whether to hold still rather than take `outcome`: `Some` (with
     /// [`NavEvent::Waiting`] when the hold begins) while cells that moved
-    /// in recently close the path the robot was on and `outcome` is a
-    /// blockage or a detour, for at most `planner.wait_for_movers_s`.
+    /// in recently lie within the inscribed radius of the rest of the path
+    /// the robot was on and `outcome` is a blockage or a detour, for at
+    /// most `planner.wait_for_movers_s`.
     fn hold_for_movers(&mut self, outcome: &PlanOutcome, time: f64) -> Result<Option<Vec<NavEvent>>, NavigatorError> {
         let wait = self.config.planner.wait_for_movers_s;
         let (base, _) = self.base()?;
-        let Some(was_on) = self.hold.as_ref().map(|h| &h.path).or(self.path.as_ref()).filter(|_| wait > 0.0).cloned()
-        else {
+        let Some(was_on) = self.hold.as_ref().map(|h| &h.path).or(self.path.as_ref()).filter(|_| wait > 0.0) else {
             return Ok(None);
         };
         let master = self.costmap.master();
         // A cell waited for that is no longer lethal may be waited for again.
         self.waited.retain(|&(i, j)| master.cost(i, j) == LETHAL_OBSTACLE);
-        let (from, left) = movers::ahead_of(&was_on, (base.position.x, base.position.y));
+        let (from, left) = movers::ahead_of(was_on, (base.position.x, base.position.y));
         let detour = match outcome {
             PlanOutcome::Path(p) => p.length > left + DETOUR_M,
             PlanOutcome::Blocked(_) => true,
@@ -922,9 +933,8 @@ impl<'s> Navigator<'s> {
         let mut cells = FxHashSet::default();
         if detour {
             for &c in &was_on.cells[from.min(was_on.cells.len())..] {
-                for (n, (di, dj)) in cells_around(&g, c, k) {
-                    if di * di + dj * dj <= k * k
-                        && master.cost(n.0, n.1) == LETHAL_OBSTACLE
+                for n in cells_within(&g, c, k) {
+                    if master.cost(n.0, n.1) == LETHAL_OBSTACLE
                         && !self.waited.contains(&n)
                         && self.movers.moved_in_recently(n, time, wait)
                     {
@@ -949,13 +959,14 @@ impl<'s> Navigator<'s> {
                 Ok(Some(Vec::new()))
             }
             None => {
+                // Not holding, so the path the robot was on is `self.path`.
+                let Some(path) = self.path.take() else { return Ok(None) };
                 let centres = cells.iter().map(|&(i, j)| g.cell_centre(i, j).into()).collect();
                 let text =
                     format!("t {time:.1} s: {} cells moved into the path; waiting up to {wait:.0} s", cells.len());
                 self.sink.event(EventLevel::Info, &text);
-                self.hold = Some(Hold { since: time, path: was_on, cells });
-                self.path = None;
-                Ok(Some(vec![NavEvent::Waiting { time, cells: centres }]))
+                self.hold = Some(Hold { since: time, path, cells });
+                Ok(Some(vec![NavEvent::Waiting { time, cells: centres, wait_s: wait }]))
             }
         }
     }
@@ -1002,10 +1013,8 @@ impl<'s> Navigator<'s> {
         let ((base, _), goal) = (self.base()?, self.goal.ok_or(NavigatorError::NotReady("goal"))?);
         for _ in 0..BLOCKAGE_ROUNDS {
             for &(i, j) in &closing {
-                for ((ii, jj), (di, dj)) in cells_around(&g, (i, j), k) {
-                    if di * di + dj * dj <= k * k {
-                        hard.set_cost(ii, jj, LETHAL_OBSTACLE);
-                    }
+                for (ii, jj) in cells_within(&g, (i, j), k) {
+                    hard.set_cost(ii, jj, LETHAL_OBSTACLE);
                 }
             }
             let from = (base.position.x, base.position.y);

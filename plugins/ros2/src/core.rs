@@ -13,9 +13,10 @@
 //!   (those a touch can free: what to ask a person to touch)}`
 //!   — no path to the goal; the cells (map frame, metres) that block it;
 //! - `{"event": "unstuck", "stamp", "path_length"}` — a path exists again;
-//! - `{"event": "waiting", "stamp", "cells": [[x, y], …]}` — something moved into the path there
-//!   (bare floor seen, then lethal): hold still and watch it for up to `planner.wait_for_movers_s`
-//!   before taking a detour;
+//! - `{"event": "waiting", "stamp", "cells": [[x, y], …], "wait_s"}` — something moved into the
+//!   path there (bare floor seen, then lethal): hold still and watch it for up to `wait_s`
+//!   (`planner.wait_for_movers_s`) before taking a detour; the next `stuck` or a costmap with
+//!   those cells free ends it;
 //! - `{"event": "refined", "stamp", "method", "guard", "row", "interaction_pixels", "replayed_frames",
 //!   "cells_cleared", "path_open"}` — a touch refined the model (`row` null: the guard rejected it);
 //! - `{"event": "contact", "stamp", "at": [x, y, z], "cell_was"}` — the body met something
@@ -527,7 +528,9 @@ fn event_message(e: &NavEvent, stamp: f64) -> Option<Outgoing> {
         NavEvent::Contact { stamp, at, cell_was } => {
             json!({ "event": "contact", "stamp": stamp, "at": [at.x, at.y, at.z], "cell_was": cell_was })
         }
-        NavEvent::Waiting { time, cells } => json!({ "event": "waiting", "stamp": time, "cells": cells }),
+        NavEvent::Waiting { time, cells, wait_s } => {
+            json!({ "event": "waiting", "stamp": time, "cells": cells, "wait_s": wait_s })
+        }
         NavEvent::FrameDropped { .. } => return None,
     };
     Some(event(value))
