@@ -666,7 +666,12 @@ impl<'a> Run<'a> {
                 let e = &self.scenario.spec.expect;
                 let crosses =
                     |p: &[f64]| path.waypoints.iter().any(|w| (w.0 - p[0]).hypot(w.1 - p[1]) < CROSSING_DISTANCE);
-                for p in e.stay_lethal.iter().chain(&e.never_plan_through) {
+                // While it holds, the robot stands still and does not take
+                // this plan: a place it must not go is judged on the plans
+                // it takes. What must stay lethal, and the real-obstacle
+                // cells below, are judged on every plan.
+                let taken = e.never_plan_through.iter().filter(|_| !planned.hold);
+                for p in e.stay_lethal.iter().chain(taken) {
                     if crosses(p) && !self.report.planned_through.contains(p) {
                         self.report.planned_through.push(*p);
                     }

@@ -97,7 +97,9 @@ pub struct Expectations {
     /// failed ([`crate::report::StayLethal::NeverSeen`]).
     #[serde(default)]
     pub stay_lethal: Vec<[f64; 2]>,
-    /// World points `[x, y]` that no planned path may cross, ever.
+    /// World points `[x, y]` that no path the robot takes may cross, ever
+    /// (the detour a plan offers while the robot holds still for something
+    /// that moved in is not taken, so it is not judged here).
     #[serde(default)]
     pub never_plan_through: Vec<[f64; 2]>,
     /// World points `[x, y]` of obstacles hidden inside foliage the robot

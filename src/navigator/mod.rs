@@ -943,17 +943,18 @@ impl<'s> Navigator<'s> {
                 }
             }
         }
-        if (cells.len() as f64) * g.resolution * g.resolution < MIN_MOVER_AREA_M2 {
-            self.hold = None;
-            return Ok(None);
-        }
+        let too_small = (cells.len() as f64) * g.resolution * g.resolution < MIN_MOVER_AREA_M2;
         match &mut self.hold {
-            Some(h) if time - h.since >= wait => {
-                // Waited long enough: what is still there is in the way.
+            Some(h) if too_small || time - h.since >= wait => {
+                // The hold ends, whatever ended it (the cells cleared, the
+                // way round got short, or the wait ran out): what is still
+                // lethal of what it waited for is in the way, and is not
+                // waited for again.
                 self.waited.extend(h.cells.drain().chain(cells));
                 self.hold = None;
                 Ok(None)
             }
+            None if too_small => Ok(None),
             Some(h) => {
                 h.cells.extend(cells);
                 Ok(Some(Vec::new()))
@@ -1360,6 +1361,10 @@ impl<'s> Navigator<'s> {
         let cell_was = self.costmap().cost_at(at.x, at.y);
         self.map.add_contact(&at, stamp)?;
         self.update_costmap();
+        let g = *self.costmap.master().geometry();
+        if let Some(cell) = g.world_to_cell(at.x, at.y) {
+            self.movers.rigid(&g, cell);
+        }
         let text = format!(
             "contact at ({:.2}, {:.2}, {:.2}): lethal from now on (the cell cost {})",
             at.x,

@@ -14,7 +14,7 @@
 
 use rustc_hash::{FxHashMap, FxHashSet};
 
-use crate::costmap::{CellBounds, Costmap2D, FREE_SPACE, LETHAL_OBSTACLE};
+use crate::costmap::{CellBounds, Costmap2D, CostmapGeometry, FREE_SPACE, LETHAL_OBSTACLE};
 use crate::planner::Path;
 
 /// Per cell: whether bare floor was seen there with nothing lethal since,
@@ -57,6 +57,15 @@ impl MoverWatch {
         self.moved_in.get(&cell).is_some_and(|&t| now - t <= within)
     }
 
+    /// Cell `(i, j)` holds something rigid the body met: an obstacle that
+    /// was hidden, not something that moved in.
+    pub(super) fn rigid(&mut self, g: &CostmapGeometry, cell: (u32, u32)) {
+        self.moved_in.remove(&cell);
+        if let Some(seen) = self.floor_seen.get_mut(g.index(cell.0, cell.1)) {
+            *seen = false;
+        }
+    }
+
     /// Forgets everything (a new map).
     pub(super) fn clear(&mut self) {
         self.floor_seen.clear();
@@ -90,7 +99,7 @@ pub(super) fn ahead_of(path: &Path, (x, y): (f64, f64)) -> (usize, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::costmap::{CostmapGeometry, NO_INFORMATION};
+    use crate::costmap::NO_INFORMATION;
 
     fn grid() -> Costmap2D {
         Costmap2D::new(CostmapGeometry::new(0.0, 0.0, 0.05, 4, 1).unwrap(), NO_INFORMATION)
@@ -121,6 +130,29 @@ mod tests {
         m.set_cost(0, 0, LETHAL_OBSTACLE);
         w.update(&m, &all, 3.1);
         assert!(!w.moved_in_recently((0, 0), 3.2, 1.0));
+    }
+
+    #[test]
+    fn a_cell_the_body_met_something_rigid_in_has_not_moved_in() {
+        let mut m = grid();
+        let all = m.geometry().full_bounds();
+        let mut w = MoverWatch::default();
+        m.set_cost(0, 0, FREE_SPACE);
+        m.set_cost(1, 0, FREE_SPACE);
+        w.update(&m, &all, 1.0);
+        m.set_cost(0, 0, LETHAL_OBSTACLE);
+        m.set_cost(1, 0, LETHAL_OBSTACLE);
+        w.update(&m, &all, 2.0);
+        w.rigid(m.geometry(), (0, 0));
+        assert!(!w.moved_in_recently((0, 0), 2.1, 1.0), "a contact is an obstacle");
+        assert!(w.moved_in_recently((1, 0), 2.1, 1.0));
+        // Nor does it move in later without floor seen again.
+        m.set_cost(0, 0, 100);
+        w.update(&m, &all, 3.0);
+        m.set_cost(0, 0, LETHAL_OBSTACLE);
+        w.update(&m, &all, 3.1);
+        assert!(!w.moved_in_recently((0, 0), 3.2, 1.0));
+        w.rigid(m.geometry(), (9, 9));
     }
 
     #[test]
