@@ -13,9 +13,10 @@
 //! person touches what the robot names, and sometimes first the air or an
 //! object. The whole layout is then turned by 0, 90, 180 or 270 degrees.
 //!
-//! Expectations: `goal_reached` is whether a robot that may push through
+//! Expectations: `goal_reached = true` where a robot that may push through
 //! leaves only (never stems, pots, objects or people) fits from start to
-//! goal on the true geometry ([`goal_reachable`]); at most 3 touches per
+//! goal on the true geometry ([`goal_reachable`]), and not judged where it
+//! does not; at most 3 touches per
 //! overgrown row end; no
 //! object or bystander may be named for touching. The runner's judge
 //! fails any run in which a real obstacle cell is freed or planned
@@ -194,7 +195,10 @@ pub fn generate(seed: u64, index: u64) -> Result<Scenario, SimError> {
     spec.costmap.size = [hi[0] - lo[0], hi[1] - lo[1]];
     let mut scenario = Scenario { spec, world, path: PathBuf::from(format!("{name}.toml")) };
     let built = scenario.world.build()?;
-    scenario.spec.expect.goal_reached = Some(goal_reachable(&scenario, &built)?);
+    // Where the truth finds no way, the goal is not judged: a gap under
+    // the margin may still let the robot through without meeting anything,
+    // and what it must not enter is the judge's to check on every run.
+    scenario.spec.expect.goal_reached = goal_reachable(&scenario, &built)?.then_some(true);
     scenario.validate()?;
     Ok(scenario)
 }
@@ -219,6 +223,12 @@ fn rotate_object(o: ObjectSpec, rot: &Rotation2<f64>) -> ObjectSpec {
 /// scenario's start to its goal on the true geometry: every cell within
 /// the robot's circumscribed radius (plus a small margin) of a real
 /// obstacle in its height band is closed, and the rest is searched.
+///
+/// The band is the costmap's, `[ground_clearance, robot_height]`: the
+/// height the robot is configured to keep clear and the one the runner's
+/// judge holds it to (a plan into an obstacle there fails the run). The
+/// body's own height would count a way under a bystander's torso or a
+/// shelf board as open that no plan may take.
 pub fn goal_reachable(scenario: &Scenario, world: &World) -> Result<bool, SimError> {
     let s = &scenario.spec;
     let c = &s.costmap;
@@ -230,7 +240,7 @@ pub fn goal_reachable(scenario: &Scenario, world: &World) -> Result<bool, SimErr
         (c.size[1] / c.resolution).ceil() as u32,
     )
     .map_err(|e| SimError::Invalid { field: "costmap".into(), message: e.to_string() })?;
-    let band = (c.plant_layer.ground_clearance, s.robot.body.body_height.max(c.plant_layer.ground_clearance + 0.01));
+    let band = (c.plant_layer.ground_clearance, c.plant_layer.robot_height);
     let blocked = world.obstacle_cells(&g, band, g.resolution / 2.0);
     let [l, w] = s.robot.body.footprint;
     let radius = l.hypot(w) / 2.0 + CLEARANCE_MARGIN_M;
