@@ -850,9 +850,9 @@ impl<'s> Navigator<'s> {
         let clock = Instant::now();
         let outcome = self.plan_outcome()?;
         let plan_ms = ms(clock);
-        let (_, time) = self.base()?;
+        let (base, time) = self.base()?;
         let mut events = Vec::new();
-        if let Some(waiting) = self.hold_for_movers(&outcome, time)? {
+        if let Some(waiting) = self.hold_for_movers(&outcome, &base, time) {
             events.extend(waiting);
             return Ok(Planned { outcome, events, plan_ms, hold: true });
         }
@@ -860,7 +860,6 @@ impl<'s> Navigator<'s> {
             PlanOutcome::Path(p) => {
                 self.sink.path(&p.waypoints);
                 // A blockage ends once the robot drives away from it.
-                let (base, _) = self.base()?;
                 if self.blocked_since.is_some_and(|(_, at)| (base.position - at).norm() > NEW_BLOCKAGE_DISTANCE) {
                     self.blocked_since = None;
                 }
@@ -914,12 +913,9 @@ impl<'s> Navigator<'s> {
     /// in recently lie within the inscribed radius of the rest of the path
     /// the robot was on and `outcome` is a blockage or a detour, for at
     /// most `planner.wait_for_movers_s`.
-    fn hold_for_movers(&mut self, outcome: &PlanOutcome, time: f64) -> Result<Option<Vec<NavEvent>>, NavigatorError> {
+    fn hold_for_movers(&mut self, outcome: &PlanOutcome, base: &BasePose, time: f64) -> Option<Vec<NavEvent>> {
         let wait = self.config.planner.wait_for_movers_s;
-        let (base, _) = self.base()?;
-        let Some(was_on) = self.hold.as_ref().map(|h| &h.path).or(self.path.as_ref()).filter(|_| wait > 0.0) else {
-            return Ok(None);
-        };
+        let was_on = self.hold.as_ref().map(|h| &h.path).or(self.path.as_ref()).filter(|_| wait > 0.0)?;
         let master = self.costmap.master();
         // A cell waited for that is no longer lethal may be waited for again.
         self.waited.retain(|&(i, j)| master.cost(i, j) == LETHAL_OBSTACLE);
@@ -952,22 +948,22 @@ impl<'s> Navigator<'s> {
                 // waited for again.
                 self.waited.extend(h.cells.drain().chain(cells));
                 self.hold = None;
-                Ok(None)
+                None
             }
-            None if too_small => Ok(None),
+            None if too_small => None,
             Some(h) => {
                 h.cells.extend(cells);
-                Ok(Some(Vec::new()))
+                Some(Vec::new())
             }
             None => {
                 // Not holding, so the path the robot was on is `self.path`.
-                let Some(path) = self.path.take() else { return Ok(None) };
+                let path = self.path.take()?;
                 let centres = cells.iter().map(|&(i, j)| g.cell_centre(i, j).into()).collect();
                 let text =
                     format!("t {time:.1} s: {} cells moved into the path; waiting up to {wait:.0} s", cells.len());
                 self.sink.event(EventLevel::Info, &text);
                 self.hold = Some(Hold { since: time, path, cells });
-                Ok(Some(vec![NavEvent::Waiting { time, cells: centres, wait_s: wait }]))
+                Some(vec![NavEvent::Waiting { time, cells: centres, wait_s: wait }])
             }
         }
     }
